@@ -1,0 +1,64 @@
+"""The ``voxinspect`` command line: one subcommand per stage, each in ``freecad_voxinspect/commands/``.
+
+Every subcommand module exposes ``configure(parser)`` and ``run(args) -> int``; user errors
+(:class:`VoxInspectError`) are printed as one line on stderr with exit code 2, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from typing import Sequence
+
+from freecad_voxinspect import __version__
+from freecad_voxinspect.errors import VoxInspectError
+
+SUBCOMMANDS = {
+    "segment": "Segment a scan into planes and cylinders (voxel method).",
+    "pmi": "Read the inspection plan (AP242 PMI, FCStd plan or a protocol) from a CAD file.",
+    "inspect": "Align a scan to the CAD, measure every characteristic and decide.",
+    "plan": "Plan the scan: stable orientations, laser passes, multi-cavity layout, DME program.",
+    "batch": "Inspect all cavities of a mould and write the comparison report.",
+    "history": "Print the trend of characteristics across campaigns from the history database.",
+    "scan": "Scan a CAD part virtually (sampling, occlusion, noise) and write the cloud.",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every available subcommand."""
+    parser = argparse.ArgumentParser(prog="voxinspect", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"voxinspect {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log details on stderr")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in SUBCOMMANDS.items():
+        try:
+            module = importlib.import_module(f"freecad_voxinspect.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"freecad_voxinspect.commands.{name}":
+                raise
+            continue
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.configure(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="voxinspect: %(message)s", stream=sys.stderr)
+    if not getattr(args, "_run", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except VoxInspectError as exc:
+        print(f"voxinspect {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"voxinspect {args.command}: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,30 @@
+"""The thin FreeCAD shell: the only subpackage that imports FreeCAD (and, in the GUI modules, Qt).
+
+``import_freecad()`` makes Debian's FreeCAD modules importable from the venv's Python.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+FREECAD_LIB_DIRS = ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib", "/usr/share/freecad/lib")
+
+
+def import_freecad():
+    """Import and return the ``FreeCAD`` module, adding Debian's library folder to ``sys.path`` if needed."""
+    try:
+        import FreeCAD  # noqa: F401
+    except ImportError:
+        for d in (os.environ.get("FREECAD_LIB", ""),) + FREECAD_LIB_DIRS:
+            if d and os.path.isdir(d) and d not in sys.path:
+                sys.path.append(d)
+        try:
+            import FreeCAD  # noqa: F401
+        except ImportError as exc:
+            from freecad_voxinspect.errors import VoxInspectError
+
+            raise VoxInspectError("FreeCAD is not importable (apt-get install freecad; run `make setup`)") from exc
+    import FreeCAD
+
+    return FreeCAD
