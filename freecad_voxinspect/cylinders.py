@@ -1,0 +1,247 @@
+"""Curved voxels → cylinders [thesis Ch. 3 §2.3–2.5, Ch. 4 §4, Ch. 6 §1.3].
+
+Curved voxels (not planar, not sparse, plus strips handed back by the plane clustering) are grouped into
+26-connected components. In each component cylinders are extracted one after the other:
+1. first guess on the IRS projections: the points are projected on the three IRS planes and fitted with
+   LM(Kasa); the projection with the minimum residual variance gives the axis (Fig 32 workflow);
+2. MLESAC (seeded) when that guess does not explain the points (axis not along the IRS): pairs of voxels give
+   an axis n₁×n₂ and a circle through their centroids along their normals (no first-guess axis, Fig 33);
+   hypotheses are scored with the MLESAC likelihood (Gaussian inliers + uniform outliers, mixing by EM);
+3. the geometric LM cylinder fit refines the winner on its inliers (twice, re-selecting inliers).
+A candidate is kept when its rms is within a few noise σ, it has enough inliers and covers a real arc.
+Finally cylinders of adjacent voxel sets with coincident axes and equal radius (eq 3.9) are merged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from freecad_voxinspect.circles import lm_circle, lm_kasa
+from freecad_voxinspect.errors import VoxInspectError
+from freecad_voxinspect.fit import CylinderFit, axis_distances, fit_cylinder, orthonormal_basis
+from freecad_voxinspect.localfit import LocalFits
+from freecad_voxinspect.voxel import VoxelGrid
+
+
+@dataclass(frozen=True)
+class CylinderCluster:
+    axis: np.ndarray
+    center: np.ndarray
+    radius: float
+    rms: float
+    voxels: np.ndarray   # voxel indices whose points mostly lie on the cylinder
+    method: str          # "irs" or "mlesac"
+
+
+def mlesac_cost(residuals: np.ndarray, sigma: float, spread: float) -> float:
+    """Negative log-likelihood of residuals under γ·N(0, σ) + (1 − γ)·U(spread), γ by a few EM steps."""
+    g = 0.5
+    pdf_in = np.exp(-0.5 * (residuals / sigma) ** 2) / (np.sqrt(2 * np.pi) * sigma)
+    pdf_out = 1.0 / spread
+    for _ in range(4):
+        p_in = g * pdf_in / (g * pdf_in + (1 - g) * pdf_out)
+        g = float(np.clip(p_in.mean(), 1e-6, 1 - 1e-6))
+    return float(-np.sum(np.log(g * pdf_in + (1 - g) * pdf_out)))
+
+
+def mlesac_cylinder(points: np.ndarray, centroids: np.ndarray, normals: np.ndarray, sigma: float,
+                    rng: np.random.Generator, iterations: int = 300,
+                    first_axis: np.ndarray | None = None) -> CylinderFit | None:
+    """Best cylinder hypothesis from voxel (centroid, normal) pairs, scored on ``points``; None if none."""
+    m = len(centroids)
+    if m < 2:
+        return None
+    spread = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) + 1e-9
+    best, best_cost = None, np.inf
+    for _ in range(iterations):
+        i, j = rng.choice(m, 2, replace=False)
+        if first_axis is not None:
+            axis = np.asarray(first_axis, dtype=np.float64)
+        else:
+            axis = np.cross(normals[i], normals[j])
+            nrm = np.linalg.norm(axis)
+            if nrm < 0.05:  # near-parallel normals define no axis
+                continue
+            axis = axis / nrm
+        e1, e2 = orthonormal_basis(axis)
+        basis = np.vstack([e1, e2])
+        p1, p2 = basis @ centroids[i], basis @ centroids[j]
+        d1, d2 = basis @ normals[i], basis @ normals[j]
+        A = np.column_stack([d1, -d2])
+        if abs(np.linalg.det(A)) < 1e-6:
+            continue
+        t = np.linalg.solve(A, p2 - p1)
+        c2 = p1 + t[0] * d1
+        radius = 0.5 * (np.linalg.norm(c2 - p1) + np.linalg.norm(c2 - p2))
+        if not np.isfinite(radius) or radius <= 0 or radius > spread * 20:
+            continue
+        center = c2 @ basis
+        res = axis_distances(points, center, axis) - radius
+        cost = mlesac_cost(res, sigma, spread)
+        if cost < best_cost:
+            best_cost, best = cost, (axis, center, radius)
+    if best is None:
+        return None
+    axis, center, radius = best
+    res = axis_distances(points, center, axis) - radius
+    return CylinderFit(axis, center, float(radius), float(np.sqrt(np.mean(res ** 2))), res)
+
+
+def _robust_scale(residuals: np.ndarray) -> float:
+    """1.4826·MAD: the inliers' σ when most residuals are inliers."""
+    return float(1.4826 * np.median(np.abs(residuals - np.median(residuals))))
+
+
+def irs_first_guess(points: np.ndarray, irs: np.ndarray, sigma: float) -> tuple:
+    """(axis, centre, radius, robust σ) of the LM(Kasa) circle on the IRS projection with minimum variance.
+
+    Each projection is fitted twice more on its points within 3 robust σ, so points of neighbouring faces in
+    the same component do not bias the guess."""
+    best = None
+    for k in range(3):
+        axis = irs[k]
+        others = np.vstack([irs[(k + 1) % 3], irs[(k + 2) % 3]])
+        xy = points @ others.T
+        try:
+            circle = lm_kasa(xy)
+            for _ in range(2):
+                res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
+                keep = np.abs(res - np.median(res)) <= max(3 * _robust_scale(res), 3 * sigma)
+                if keep.sum() < 12:
+                    break
+                circle = lm_circle(xy[keep], circle.center, circle.radius)
+        except VoxInspectError:
+            continue
+        res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
+        scale = _robust_scale(res)
+        if best is None or scale < best[3]:
+            center = circle.center @ others + (points.mean(axis=0) @ axis) * axis
+            best = (axis, center, circle.radius, scale)
+    return best
+
+
+def _arc_coverage(points: np.ndarray, fit: CylinderFit) -> float:
+    """Angular span (degrees) of the points around the axis, from a 72-sector occupancy."""
+    e1, e2 = orthonormal_basis(fit.axis)
+    d = points - fit.center
+    ang = np.arctan2(d @ e2, d @ e1)
+    sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 72).astype(int) % 72)
+    return 5.0 * len(sectors)
+
+
+def _refine(points: np.ndarray, fit: CylinderFit, sigma: float) -> tuple:
+    """LM fits on shrinking inlier bands (robust start → 3σ). Returns (fit, inlier mask at 3σ)."""
+    res = axis_distances(points, fit.center, fit.axis) - fit.radius
+    start = max(3 * sigma, 3 * _robust_scale(res))
+    for band in (start, max(3 * sigma, start / 3), 3 * sigma):
+        inl = np.abs(res) <= band
+        if inl.sum() < 12:
+            return fit, inl
+        try:
+            fit = fit_cylinder(points[inl], fit.axis, fit.center, fit.radius, max_points=30_000)
+        except VoxInspectError:
+            return fit, inl
+        res = axis_distances(points, fit.center, fit.axis) - fit.radius
+    return fit, np.abs(res) <= 3 * sigma
+
+
+def detect_cylinders(points: np.ndarray, grid: VoxelGrid, fits: LocalFits, curved: np.ndarray,
+                     irs: np.ndarray, sigma: float, rng: np.random.Generator, available: np.ndarray | None = None,
+                     min_points: int = 60,
+                     max_per_component: int = 6, min_arc_deg: float = 30.0, eps_radius: float = 0.02,
+                     max_radius: float | None = None) -> list:
+    """Cylinder clusters among the ``curved`` voxels (boolean mask over occupied voxels), using only the
+    ``available`` points (boolean per point, default all): points already on a plane are not offered again."""
+    V = len(fits.count)
+    if available is None:
+        available = np.ones(len(points), dtype=bool)
+    free = np.bincount(grid.point_voxel, weights=available.astype(float), minlength=V)
+    idx = np.flatnonzero(curved & (free >= 3))
+    if len(idx) == 0:
+        return []
+    pairs = grid.adjacency(idx)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(V, V))
+    _, comp = connected_components(graph, directed=False)
+    comp_ids = comp[idx]
+    order = np.argsort(comp_ids, kind="stable")
+    splits = np.flatnonzero(np.diff(comp_ids[order])) + 1
+    found = []
+    for group in np.split(idx[order], splits):
+        if free[group].sum() < min_points:
+            continue
+        remaining = group
+        for _ in range(max_per_component):
+            if free[remaining].sum() < min_points or len(remaining) < 2:
+                break
+            pidx = np.concatenate([grid.points_of(v) for v in remaining])
+            pidx = pidx[available[pidx]]
+            pts = points[pidx]
+            sub = pts[:: max(1, len(pts) // 3000)]
+            candidate, method = None, "irs"
+            guess = irs_first_guess(sub, irs, sigma)
+            if guess is not None and guess[3] <= 2 * sigma:
+                candidate = CylinderFit(guess[0], guess[1], guess[2], guess[3], np.zeros(0))
+            if candidate is None:
+                method = "mlesac"
+                candidate = mlesac_cylinder(sub, fits.centroid[remaining], fits.normal[remaining], sigma, rng)
+                if candidate is None:
+                    break
+            fit, inl = _refine(pts, candidate, sigma)
+            ok = (inl.sum() >= min_points and fit.rms <= 2.5 * sigma and np.isfinite(fit.radius)
+                  and (max_radius is None or fit.radius <= max_radius))
+            if ok:
+                ok = _arc_coverage(pts[inl], fit) >= min_arc_deg
+            if not ok:
+                break
+            # voxels whose points are mostly on the cylinder belong to it
+            vox_of = grid.point_voxel[pidx]
+            on = np.bincount(vox_of, weights=inl.astype(float), minlength=V)[remaining]
+            share = on / np.maximum(free[remaining], 1)
+            members = remaining[share >= 0.5]
+            if len(members) == 0:
+                break
+            found.append(CylinderCluster(fit.axis, fit.center, fit.radius, fit.rms, members, method))
+            remaining = remaining[share < 0.5]
+    return merge_coaxial(found, grid, eps_radius)
+
+
+def merge_coaxial(cylinders: list, grid: VoxelGrid, eps_radius: float = 0.02, max_angle_deg: float = 1.0) -> list:
+    """Merge cylinders on adjacent voxels with coincident axes and DR = |Ri − Rj| / Rj < ε (eq 3.9)."""
+    if len(cylinders) < 2:
+        return cylinders
+    n = len(cylinders)
+    owner = np.full(len(grid.keys), -1, dtype=np.int64)
+    for i, c in enumerate(cylinders):
+        owner[c.voxels] = i
+    pairs = grid.adjacency(np.flatnonzero(owner >= 0))
+    a, b = owner[pairs[:, 0]], owner[pairs[:, 1]]
+    touching = {(min(x, y), max(x, y)) for x, y in zip(a.tolist(), b.tolist()) if x != y}
+    parent = list(range(n))
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for i, j in touching:
+        ci, cj = cylinders[i], cylinders[j]
+        same_r = abs(ci.radius - cj.radius) / cj.radius < eps_radius
+        angle = np.degrees(np.arccos(min(1.0, abs(float(ci.axis @ cj.axis)))))
+        off = axis_distances(cj.center[None, :], ci.center, ci.axis)[0]
+        if same_r and angle <= max_angle_deg and off <= max(0.02 * ci.radius, 0.01):
+            parent[find(i)] = find(j)
+    groups = {}
+    for i in range(n):
+        groups.setdefault(find(i), []).append(i)
+    merged = []
+    for members in groups.values():
+        base = max(members, key=lambda k: len(cylinders[k].voxels))
+        c = cylinders[base]
+        voxels = np.concatenate([cylinders[k].voxels for k in members])
+        merged.append(CylinderCluster(c.axis, c.center, c.radius, c.rms, np.unique(voxels), c.method))
+    return merged

@@ -1,0 +1,126 @@
+"""Least-squares fits of the primitives every stage needs: planes (SVD) and cylinders (geometric LM).
+
+Both are orthogonal-distance fits, invariant to rigid motions; residuals are signed distances (outside positive
+for cylinders). The cylinder fit is local: it needs a first guess (from the segmentation, the nominal face or
+a circle fit) and refines axis, centre and radius with Levenberg–Marquardt on the true geometric distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from freecad_voxinspect.errors import VoxInspectError
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    """Plane ``normal·x = offset`` through ``point`` (the centroid); ``rms`` of the orthogonal residuals."""
+
+    normal: np.ndarray
+    point: np.ndarray
+    offset: float
+    rms: float
+    residuals: np.ndarray
+
+
+@dataclass(frozen=True)
+class CylinderFit:
+    """Cylinder of ``radius`` around the line ``center + t·axis`` (``center`` nearest the points' centroid)."""
+
+    axis: np.ndarray
+    center: np.ndarray
+    radius: float
+    rms: float
+    residuals: np.ndarray
+
+
+def orthonormal_basis(u: np.ndarray) -> tuple:
+    """Two unit vectors completing ``u`` to a right-handed orthonormal basis."""
+    u = np.asarray(u, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(u, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def fit_plane(points: np.ndarray, orient: np.ndarray | None = None) -> PlaneFit:
+    """Total least-squares plane; ``orient`` (optional) picks the normal's sign (normal·orient ≥ 0)."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < 3:
+        raise VoxInspectError(f"a plane needs at least 3 points, got {len(points)}")
+    centroid = points.mean(axis=0)
+    centred = points - centroid
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    if s[1] <= 1e-12 * max(s[0], 1e-300):
+        raise VoxInspectError("the points are collinear: no plane can be fitted")
+    normal = vt[2]
+    if orient is not None and float(normal @ orient) < 0:
+        normal = -normal
+    residuals = centred @ normal
+    return PlaneFit(normal, centroid, float(normal @ centroid), float(np.sqrt(np.mean(residuals ** 2))), residuals)
+
+
+def axis_distances(points: np.ndarray, center: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Distance of every point from the line ``center + t·axis`` (axis unit)."""
+    d = points - center
+    along = d @ axis
+    return np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - along ** 2, 0.0))
+
+
+def fit_cylinder(points: np.ndarray, axis0: np.ndarray, center0: np.ndarray, radius0: float,
+                 max_points: int = 200_000) -> CylinderFit:
+    """Geometric least-squares cylinder refined by Levenberg–Marquardt from (axis0, center0, radius0)."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < 6:
+        raise VoxInspectError(f"a cylinder needs at least 6 points, got {len(points)}")
+    work = points[:: max(1, len(points) // max_points)]
+    u0 = np.asarray(axis0, dtype=np.float64)
+    u0 = u0 / np.linalg.norm(u0)
+    e1, e2 = orthonormal_basis(u0)
+    origin = work.mean(axis=0)
+    c0 = np.asarray(center0, dtype=np.float64)
+    c0 = c0 + ((origin - c0) @ u0) * u0  # the axis point level with the centroid
+    scale = max(float(radius0), 1e-6)
+    local = (work - c0) / scale  # well-conditioned coordinates
+
+    def unpack(x):
+        u = u0 + x[0] * e1 + x[1] * e2
+        u = u / np.linalg.norm(u)
+        return u, x[2] * e1 + x[3] * e2, x[4]
+
+    def residuals(x):
+        u, c, r = unpack(x)
+        return axis_distances(local, c, u) - r
+
+    def jacobian(x):
+        u, c, r = unpack(x)
+        d = local - c
+        along = d @ u
+        radial = d - along[:, None] * u
+        dist = np.maximum(np.linalg.norm(radial, axis=1), 1e-12)
+        n = radial / dist[:, None]
+        # d(dist)/d(axis tilt) = -(n·e)(d·u)-ish, d(dist)/d(center) = -n·e
+        norm_u = np.linalg.norm(u0 + x[0] * e1 + x[1] * e2)
+        jac = np.empty((len(local), 5))
+        for k, e in enumerate((e1, e2)):
+            du = (e - (e @ u) * u) / norm_u
+            jac[:, k] = -(n @ du) * along
+            jac[:, k + 2] = -(n @ e)
+        jac[:, 4] = -1.0
+        return jac
+
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+    sol = least_squares(residuals, x0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                        max_nfev=200)
+    u, c, r = unpack(sol.x)
+    center = c0 + c * scale
+    radius = abs(r) * scale
+    if not np.isfinite(radius) or radius <= 0:
+        raise VoxInspectError("the cylinder fit diverged")
+    res = axis_distances(points, center, u) - radius
+    center = center + ((points.mean(axis=0) - center) @ u) * u
+    return CylinderFit(u, center, float(radius), float(np.sqrt(np.mean(res ** 2))), res)

@@ -1,0 +1,191 @@
+"""Point-level refinement (beyond the thesis): edges keep their points, clusters are refit on their final points.
+
+Voxel clusters are coarse at boundaries: a voxel straddling an edge belongs to no cluster, or to one while
+holding points of the neighbouring face. Every point is therefore re-assigned to the nearest surface among the
+clusters owning its voxel or one of its 26 neighbours, if it lies within ``k·σ`` of that surface (σ = the
+cluster's rms, floored by the scan noise). Points near no candidate surface stay unassigned (-1): outliers and
+the points of faces that are neither planes nor cylinders. Interior voxels (a single candidate) take the fast
+path; only boundary voxels go through the nearest-surface choice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from freecad_voxinspect.errors import VoxInspectError
+from freecad_voxinspect.fit import axis_distances, fit_cylinder, fit_plane
+from freecad_voxinspect.voxel import VoxelGrid
+
+_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A fitted cluster surface: plane (normal, point) or cylinder (axis, point on axis, radius)."""
+
+    kind: str
+    normal_or_axis: np.ndarray
+    point: np.ndarray
+    radius: float
+    rms: float
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        if self.kind == "plane":
+            return np.abs((p - self.point) @ self.normal_or_axis)
+        return np.abs(axis_distances(p, self.point, self.normal_or_axis) - self.radius)
+
+
+def _expand(grid: VoxelGrid, voxels: np.ndarray) -> tuple:
+    """Point indices of the given voxels (concatenated) and the position of their voxel in ``voxels``."""
+    counts = grid.counts[voxels]
+    total = int(counts.sum())
+    which = np.repeat(np.arange(len(voxels)), counts)
+    starts = grid.offsets[voxels]
+    first = np.cumsum(counts) - counts
+    pos = np.arange(total) - np.repeat(first, counts) + np.repeat(starts, counts)
+    return grid.order[pos], which
+
+
+def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, surfaces: list,
+                  sigma: float, k: float = 3.0) -> np.ndarray:
+    """Label every point with the nearest candidate surface within k·max(rms, σ), else -1."""
+    n = len(points)
+    labels = np.full(n, -1, dtype=np.int32)
+    if not surfaces:
+        return labels
+    tol = np.array([k * max(s.rms, sigma) for s in surfaces])
+    owned = np.flatnonzero(voxel_owner >= 0)
+    # candidate (voxel, surface) pairs: owners of the voxel and of its 26 neighbours
+    ijk = grid.coords(owned)
+    pv, pc = [], []
+    for off in _OFFSETS:
+        nb = grid.lookup(ijk + off)
+        ok = nb >= 0
+        pv.append(nb[ok])
+        pc.append(voxel_owner[owned[ok]])
+    pv, pc = np.concatenate(pv), np.concatenate(pc)
+    pair = np.unique(pv.astype(np.int64) * (len(surfaces) + 1) + pc)
+    pv, pc = pair // (len(surfaces) + 1), pair % (len(surfaces) + 1)
+    ncand = np.bincount(pv, minlength=len(grid.keys))
+    pidx, which = _expand(grid, pv)
+    surf = pc[which]
+    dist = np.empty(len(pidx))
+    for s_id, s in enumerate(surfaces):
+        m = surf == s_id
+        if m.any():
+            dist[m] = s.distance(points[pidx[m]])
+    ok = dist <= tol[surf]
+    single = ncand[pv[which]] == 1
+    fast = ok & single
+    labels[pidx[fast]] = surf[fast]
+    multi = ok & ~single
+    if multi.any():
+        mp, ms, md = pidx[multi], surf[multi], dist[multi] / tol[surf[multi]]
+        order = np.lexsort((md, mp))
+        mp, ms = mp[order], ms[order]
+        first = np.r_[True, mp[1:] != mp[:-1]]
+        labels[mp[first]] = ms[first]
+    return labels
+
+
+def refit(points: np.ndarray, labels: np.ndarray, surfaces: list) -> list:
+    """Least-squares refit of every surface on its final points (a surface left with too few keeps its fit)."""
+    order = np.argsort(labels, kind="stable")
+    sl = labels[order]
+    bounds = np.searchsorted(sl, np.arange(len(surfaces) + 1))
+    out = []
+    for i, s in enumerate(surfaces):
+        idx = order[bounds[i]:bounds[i + 1]]
+        try:
+            if s.kind == "plane" and len(idx) >= 3:
+                f = fit_plane(points[idx], orient=s.normal_or_axis)
+                out.append(Surface("plane", f.normal, f.point, 0.0, f.rms))
+                continue
+            if s.kind == "cylinder" and len(idx) >= 12:
+                f = fit_cylinder(points[idx], s.normal_or_axis, s.point, s.radius)
+                out.append(Surface("cylinder", f.axis, f.center, f.radius, f.rms))
+                continue
+        except VoxInspectError:
+            pass
+        out.append(s)
+    return out
+
+
+def _touching_pairs(labels: np.ndarray, grid: VoxelGrid, n_surfaces: int) -> set:
+    """Pairs of surface labels whose points share a voxel or lie in 26-adjacent voxels."""
+    ok = labels >= 0
+    pv = grid.point_voxel[ok].astype(np.int64)
+    pl = labels[ok].astype(np.int64)
+    key = np.unique(pv * n_surfaces + pl)
+    vox, lab = key // n_surfaces, key % n_surfaces
+    pairs = set()
+    # same voxel
+    starts = np.flatnonzero(np.r_[True, vox[1:] != vox[:-1]])
+    counts = np.diff(np.r_[starts, len(vox)])
+    for s, c in zip(starts[counts > 1], counts[counts > 1]):
+        ls = lab[s:s + c]
+        for i in range(c):
+            for j in range(i + 1, c):
+                pairs.add((int(ls[i]), int(ls[j])))
+    # adjacent voxels: compare every label of one voxel with every label of the other (via a voxel→labels map)
+    adj = grid.adjacency(np.unique(vox))
+    if len(adj):
+        first = np.full(len(grid.keys), -1, dtype=np.int64)
+        first[vox[::-1]] = np.arange(len(vox))[::-1]
+        nlab = np.zeros(len(grid.keys), dtype=np.int64)
+        np.add.at(nlab, vox, 1)
+        a, b = adj[:, 0], adj[:, 1]
+        for da in range(int(nlab.max())):
+            for db in range(int(nlab.max())):
+                m = (nlab[a] > da) & (nlab[b] > db)
+                la, lb = lab[first[a[m]] + da], lab[first[b[m]] + db]
+                diff = la != lb
+                lo, hi = np.minimum(la[diff], lb[diff]), np.maximum(la[diff], lb[diff])
+                pairs.update(zip(lo.tolist(), hi.tolist()))
+    return pairs
+
+
+def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surfaces: list, sigma: float,
+                   l2: float) -> tuple:
+    """Merge clusters that are one face: touching coplanar planes (a ring split at its corners) and cylinders
+    with coincident axes and equal radius (eq 3.9), e.g. a bore seen from both ends with its middle hidden."""
+    n = len(surfaces)
+    if n < 2:
+        return labels, surfaces
+    parent = list(range(n))
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    touching = _touching_pairs(labels, grid, n)
+    delta = 5.0 * sigma
+    for i in range(n):
+        for j in range(i + 1, n):
+            si, sj = surfaces[i], surfaces[j]
+            if si.kind != sj.kind:
+                continue
+            if si.kind == "plane":
+                if (i, j) not in touching:
+                    continue
+                same = (1.0 - abs(float(si.normal_or_axis @ sj.normal_or_axis)) <= l2 / 10
+                        and abs(float((sj.point - si.point) @ si.normal_or_axis)) <= delta
+                        and abs(float((si.point - sj.point) @ sj.normal_or_axis)) <= delta)
+            else:
+                same_r = abs(si.radius - sj.radius) <= max(3 * sigma, 0.005 * sj.radius)
+                cosang = abs(float(si.normal_or_axis @ sj.normal_or_axis))
+                off = float(axis_distances(sj.point[None, :], si.point, si.normal_or_axis)[0])
+                coaxial = cosang >= np.cos(np.radians(0.5)) and off <= max(3 * sigma, 0.005 * si.radius)
+                same = same_r and coaxial
+            if same:
+                parent[find(j)] = find(i)
+    roots = [find(i) for i in range(n)]
+    if len(set(roots)) == n:
+        return labels, surfaces
+    mapping = np.array(roots + [-1], dtype=np.int32)
+    labels = mapping[labels]
+    return labels, refit(points, labels, surfaces)

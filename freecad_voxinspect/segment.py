@@ -1,0 +1,247 @@
+"""The segmentation pipeline: raw cloud → planes and cylinders (``Segmentation``).
+
+voxelize (voxel.py) → local plane fits (localfit.py) → iterative variance threshold (threshold.py) → plane
+clustering + IRS (cluster.py) → curved voxels to cylinders (cylinders.py) → point-level refinement and least-
+squares refit (refine.py) → a second, finer pass on what is left (faces narrower than a voxel, e.g. the rim of
+a 0.8 mm wall) → final assignment and refit. Each stage is timed; the noise σ used by every tolerance is
+estimated from the planar voxels themselves, so nothing depends on knowing the scanner.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from freecad_voxinspect.cloud import check_cloud
+from freecad_voxinspect.cluster import cluster_planes, intrinsic_reference_system
+from freecad_voxinspect.cylinders import detect_cylinders
+from freecad_voxinspect.errors import SegmentationError
+from freecad_voxinspect.localfit import local_fits
+from freecad_voxinspect.progress import ProgressFn, null_progress
+from freecad_voxinspect.refine import Surface, assign_points, merge_surfaces, refit
+from freecad_voxinspect.threshold import Threshold, iterative_threshold
+from freecad_voxinspect.voxel import VoxelGrid, parse_voxels, voxelize
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """One segmented surface: ``type`` "plane" (normal, offset) or "cylinder" (axis_point, axis, radius)."""
+
+    id: int
+    type: str
+    points: np.ndarray   # point indices (input order)
+    voxels: np.ndarray   # occupied-voxel indices that seeded it
+    rms: float
+    normal: np.ndarray | None = None
+    offset: float | None = None
+    axis_point: np.ndarray | None = None
+    axis: np.ndarray | None = None
+    radius: float | None = None
+
+    def to_json(self) -> dict:
+        d = {"id": self.id, "type": self.type, "points": int(len(self.points)), "rms": float(self.rms)}
+        if self.type == "plane":
+            d.update(normal=[float(x) for x in self.normal], offset=float(self.offset))
+        else:
+            d.update(axis_point=[float(x) for x in self.axis_point], axis=[float(x) for x in self.axis],
+                     radius=float(self.radius))
+        return d
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Clusters, per-point labels (-1 = unassigned), IRS, thresholds, histograms and timings."""
+
+    n_points: int
+    grid: VoxelGrid
+    clusters: tuple
+    labels: np.ndarray
+    irs: np.ndarray
+    threshold: Threshold
+    sigma: float
+    voxel_histogram: tuple
+    timings: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """The ``segments.json`` document of the CLI contract."""
+        return {
+            "points": int(self.n_points),
+            "voxels": [int(k) for k in self.grid.shape],
+            "voxel_size": [float(s) for s in self.grid.size],
+            "irs": [[float(x) for x in row] for row in self.irs],
+            "threshold": {"variance": float(self.threshold.value), "bins": int(self.threshold.bins)},
+            "noise_sigma": float(self.sigma),
+            "clusters": [c.to_json() for c in self.clusters],
+            "unassigned": int(np.count_nonzero(self.labels < 0)),
+            "timings": {k: round(float(v), 4) for k, v in self.timings.items()},
+        }
+
+
+def _noise_sigma(variance: np.ndarray, counts: np.ndarray) -> float:
+    """Scan noise from planar voxels: median residual variance, corrected for the 3 fitted parameters."""
+    if len(variance) == 0:
+        return 0.0
+    corr = counts / np.maximum(counts - 3, 1)
+    return float(np.sqrt(np.median(variance * corr)))
+
+
+def _plane_surfaces(pc, keep) -> list:
+    return [Surface("plane", pc.normal[i], pc.centroid[i], 0.0, float(pc.rms[i])) for i in keep]
+
+
+def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, bins: int = 20, seed: int = 0,
+            gamma: np.ndarray | None = None, plane_positions: list | None = None, min_points: int = 30, solid_voxels: int = 40,
+            second_pass: bool = True, progress: ProgressFn = null_progress) -> Segmentation:
+    """Segment a cloud (N, 3) in mm into plane and cylinder clusters."""
+    t_start = time.perf_counter()
+    timings = {}
+
+    def lap(name, t0):
+        timings[name] = time.perf_counter() - t0
+        return time.perf_counter()
+
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    check_cloud(points, "cloud")
+    if not (0 < l2 < 1):
+        raise SegmentationError(f"l2 must be in (0, 1), got {l2}")
+    if bins < 2:
+        raise SegmentationError(f"bins must be ≥ 2, got {bins}")
+    parse_voxels(voxels)
+    rng = np.random.default_rng(seed)
+    t = time.perf_counter()
+    progress(0.0, "voxel structure")
+    grid = voxelize(points, voxels, gamma=gamma, plane_positions=plane_positions)
+    t = lap("voxelize", t)
+    progress(0.15, "local plane fits")
+    fits = local_fits(points, grid)
+    t = lap("local_fits", t)
+    progress(0.3, "threshold")
+    dense = ~fits.sparse
+    if not dense.any():
+        raise SegmentationError(f"every voxel holds fewer than 6 points (grid {grid.shape}); use coarser voxels")
+    thr = iterative_threshold(fits.variance[dense], first_bins=bins)
+    planar = dense & (fits.variance <= thr.value)
+    sigma = max(_noise_sigma(fits.variance[planar], fits.count[planar]), 1e-6)
+    t = lap("threshold", t)
+    progress(0.4, "plane clustering")
+    delta = 5.0 * sigma
+    pc = cluster_planes(grid, fits, planar, eps=l2, delta=delta)
+    big = np.flatnonzero(pc.count >= min_points)
+    irs = intrinsic_reference_system(pc.directions, pc.direction_population, fallback=points)
+    t = lap("plane_clustering", t)
+    progress(0.55, "cylinders")
+    # Small plane clusters may be flat-looking strips of a cylinder: they compete with the cylinders below.
+    nvox = np.bincount(pc.voxel_label[pc.voxel_label >= 0], minlength=len(pc.count))
+    solid = big[nvox[big] >= solid_voxels]
+    owner = np.full(len(grid.keys), -1, dtype=np.int64)
+    for new, old in enumerate(solid):
+        owner[pc.voxel_label == old] = new
+    labels = assign_points(points, grid, owner, _plane_surfaces(pc, solid), sigma)
+    t = lap("plane_points", t)
+    progress(0.55, "cylinders")
+    curved = dense & (owner < 0)
+    cylinders = detect_cylinders(points, grid, fits, curved, irs, sigma, rng, available=labels < 0,
+                                 min_points=min_points,
+                                 max_radius=20 * float(np.linalg.norm(grid.size * np.array(grid.shape))))
+    t = lap("cylinders", t)
+    progress(0.75, "refinement")
+    on_cylinder = np.zeros(len(grid.keys), dtype=bool)
+    for c in cylinders:
+        on_cylinder[c.voxels] = True
+    keep = [old for old in big if old in set(solid.tolist())
+            or on_cylinder[pc.voxel_label == old].mean() < 0.5]
+    owner[:] = -1
+    for new, old in enumerate(keep):
+        owner[pc.voxel_label == old] = new
+    surfaces = _plane_surfaces(pc, keep)
+    seeds = [np.flatnonzero(pc.voxel_label == old) for old in keep]
+    for c in cylinders:
+        owner[c.voxels] = len(surfaces)
+        surfaces.append(Surface("cylinder", c.axis, c.center, c.radius, c.rms))
+        seeds.append(c.voxels)
+    labels = assign_points(points, grid, owner, surfaces, sigma)
+    surfaces = refit(points, labels, surfaces)
+    labels = assign_points(points, grid, owner, surfaces, sigma)
+    t = lap("refine", t)
+    if second_pass:
+        progress(0.85, "second pass")
+        labels, surfaces, seeds = _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points,
+                                               rng)
+        t = lap("second_pass", t)
+    surfaces = refit(points, labels, surfaces)
+    labels, surfaces = merge_surfaces(points, labels, grid, surfaces, sigma, l2)
+    clusters = _build_clusters(points, labels, surfaces, seeds, min_points)
+    relabel = np.full(len(surfaces) + 1, -1, dtype=np.int32)
+    for c in clusters:
+        relabel[c.voxels_source] = c.cluster.id
+    labels = relabel[labels]  # -1 maps through the last slot
+    t = lap("clusters", t)
+    timings["total"] = time.perf_counter() - t_start
+    progress(1.0, "done")
+    return Segmentation(len(points), grid, tuple(c.cluster for c in clusters), labels, irs, thr, sigma,
+                        grid.histogram(), timings)
+
+
+def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng):
+    """Segment the leftover points at half the voxel size; new clusters join the surfaces (see docstring)."""
+    rest = np.flatnonzero(labels < 0)
+    if len(rest) < max(3 * min_points, 0.002 * len(points)):
+        return labels, surfaces, seeds
+    sub = points[rest]
+    extent = sub.max(axis=0) - sub.min(axis=0)
+    if np.any(extent <= 0):
+        return labels, surfaces, seeds
+    fine = tuple(int(min(2 ** 10, max(1, 2 ** round(np.log2(e / (s / 2)))))) for e, s in zip(extent, grid.size))
+    sgrid = voxelize(sub, fine)
+    sfits = local_fits(sub, sgrid, min_points=6)
+    dense = ~sfits.sparse
+    if not dense.any():
+        return labels, surfaces, seeds
+    planar = dense & (sfits.variance <= (3.0 * sigma) ** 2)
+    pc = cluster_planes(sgrid, sfits, planar, eps=l2, delta=5.0 * sigma)
+    big = [i for i in np.flatnonzero(pc.count >= min_points) if pc.rms[i] <= 2.5 * sigma]
+    if not big:
+        return labels, surfaces, seeds
+    owner = np.full(len(sgrid.keys), -1, dtype=np.int64)
+    new_surfaces = []
+    for j, old in enumerate(big):
+        owner[pc.voxel_label == old] = j
+        new_surfaces.append(Surface("plane", pc.normal[old], pc.centroid[old], 0.0, float(pc.rms[old])))
+    sub_labels = assign_points(sub, sgrid, owner, new_surfaces, sigma)
+    new_surfaces = refit(sub, sub_labels, new_surfaces)
+    sub_labels = assign_points(sub, sgrid, owner, new_surfaces, sigma)
+    base = len(surfaces)
+    hit = sub_labels >= 0
+    labels = labels.copy()
+    labels[rest[hit]] = sub_labels[hit] + base
+    surfaces = list(surfaces) + new_surfaces
+    seeds = list(seeds) + [np.zeros(0, dtype=np.int64) for _ in new_surfaces]
+    return labels, surfaces, seeds
+
+
+@dataclass(frozen=True)
+class _Built:
+    cluster: Cluster
+    voxels_source: int
+
+
+def _build_clusters(points, labels, surfaces, seeds, min_points) -> list:
+    order = np.argsort(labels, kind="stable")
+    sl = labels[order]
+    bounds = np.searchsorted(sl, np.arange(len(surfaces) + 1))
+    built = []
+    for i, s in enumerate(surfaces):
+        idx = np.sort(order[bounds[i]:bounds[i + 1]])
+        if len(idx) < min_points:
+            continue
+        cid = len(built)
+        if s.kind == "plane":
+            n = s.normal_or_axis
+            c = Cluster(cid, "plane", idx, seeds[i], s.rms, normal=n, offset=float(n @ s.point))
+        else:
+            c = Cluster(cid, "cylinder", idx, seeds[i], s.rms, axis_point=s.point, axis=s.normal_or_axis,
+                        radius=s.radius)
+        built.append(_Built(c, i))
+    return built
