@@ -8,9 +8,11 @@ Intrinsic Reference System [§3].
 2. Region growing on the 26-neighbour adjacency: two planar voxels are joined when they share the direction in
    S, agree pairwise (1 − |nᵢ·nⱼ| ≤ ε) and each centroid lies within δ of the other's plane. The offset test is
    what separates parallel planes: the two walls of a 0.8 mm shell are never joined (Fig 20).
-3. Each connected component is a plane cluster; its moments are merged from its voxels. A component whose voxel
-   normals spread more than ``max_spread_deg`` is not a plane (it is a strip of a large cylinder whose voxels
-   look flat): it is handed back as curved.
+3. Each connected component is a plane cluster; its moments are merged from its voxels. A component whose
+   median voxel normal deviates more than ``max_spread_deg`` from its mean is not a plane (a strip of a
+   cylinder whose voxels look flat): it is handed back as curved. Single members tilted more than
+   ``max_outlier_deg`` (edge voxels that passed the threshold) leave the cluster; the refinement places their
+   points.
 4. IRS: the first axis is the most populated direction, the second the most populated direction orthogonal to it
    (within ``orthogonal_tol``), the third completes a right-handed frame.
 """
@@ -80,7 +82,8 @@ def direction_set(normals: np.ndarray, priority: np.ndarray, eps: float, rounds:
 
 
 def cluster_planes(grid: VoxelGrid, fits: LocalFits, planar: np.ndarray, eps: float = 0.01,
-                   delta: float = 0.02, max_spread_deg: float = 1.5, min_voxels: int = 1) -> PlaneClusters:
+                   delta: float = 0.02, max_spread_deg: float = 1.5, max_outlier_deg: float = 2.0,
+                   min_voxels: int = 1) -> PlaneClusters:
     """Cluster planar voxels into planes (see module docstring); ``delta`` is the offset tolerance in mm."""
     V = len(fits.count)
     idx = np.flatnonzero(planar)
@@ -118,13 +121,19 @@ def cluster_planes(grid: VoxelGrid, fits: LocalFits, planar: np.ndarray, eps: fl
     np.add.at(acc, labels, oriented)
     mean_dir = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
     cosang = np.clip(np.einsum("ij,ij->i", oriented, mean_dir[labels]), -1, 1)
-    ang2 = np.bincount(labels, weights=np.arccos(cosang) ** 2, minlength=C) / np.maximum(nvox, 1)
-    spread = np.degrees(np.sqrt(ang2))
+    angle = np.degrees(np.arccos(cosang))
+    # robust spread: the median member angle (a few tilted edge voxels must not condemn a real plane)
+    order = np.lexsort((angle, labels))
+    starts = np.r_[0, np.cumsum(nvox)[:-1]]
+    spread = angle[order][starts + nvox // 2]
     good = (spread <= max_spread_deg) & (nvox >= min_voxels)
     rejected = idx[~good[labels]]
+    outlier = good[labels] & (angle > max_outlier_deg)  # tilted members leave the plane, the plane stays
+    labels = np.where(outlier, -1, labels)
+    rejected = np.concatenate([rejected, idx[outlier]])
     remap = np.full(C, -1, dtype=np.int64)
     remap[good] = np.arange(int(good.sum()))
-    voxel_label[idx] = remap[labels]
+    voxel_label[idx] = np.where(labels >= 0, remap[np.maximum(labels, 0)], -1)
     Cg = int(good.sum())
     count, centroid, cov = aggregate(fits, voxel_label, Cg)
     w, v = np.linalg.eigh(cov) if Cg else (np.zeros((0, 3)), np.zeros((0, 3, 3)))

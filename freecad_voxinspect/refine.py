@@ -163,18 +163,20 @@ def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surf
         return x
 
     touching = _touching_pairs(labels, grid, n)
-    delta = 5.0 * sigma
+    sizes = np.bincount(labels[labels >= 0], minlength=n)
     for i in range(n):
         for j in range(i + 1, n):
             si, sj = surfaces[i], surfaces[j]
             if si.kind != sj.kind:
                 continue
             if si.kind == "plane":
-                if (i, j) not in touching:
+                if (i, j) not in touching or 1.0 - abs(float(si.normal_or_axis @ sj.normal_or_axis)) > l2:
                     continue
-                same = (1.0 - abs(float(si.normal_or_axis @ sj.normal_or_axis)) <= l2 / 10
-                        and abs(float((sj.point - si.point) @ si.normal_or_axis)) <= delta
-                        and abs(float((si.point - sj.point) @ sj.normal_or_axis)) <= delta)
+                # the smaller cluster must lie on the larger one's plane (its own normal may be poor: a sliver)
+                big, small = (i, j) if sizes[i] >= sizes[j] else (j, i)
+                sb = surfaces[big]
+                d = surfaces[big].distance(points[labels == small])
+                same = bool(np.mean(d <= 3.0 * max(sb.rms, sigma)) >= 0.9)
             else:
                 same_r = abs(si.radius - sj.radius) <= max(3 * sigma, 0.005 * sj.radius)
                 cosang = abs(float(si.normal_or_axis @ sj.normal_or_axis))

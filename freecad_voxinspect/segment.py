@@ -172,7 +172,11 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         t = lap("second_pass", t)
     surfaces = refit(points, labels, surfaces)
     labels, surfaces = merge_surfaces(points, labels, grid, surfaces, sigma, l2)
+    # final pass: every voxel is owned by the surface most of its points joined, all surfaces compete again
+    labels = assign_points(points, grid, _majority_owner(grid, labels, len(surfaces)), surfaces, sigma)
+    surfaces = refit(points, labels, surfaces)
     clusters = _build_clusters(points, labels, surfaces, seeds, min_points)
+    irs = _refine_irs(irs, [c.cluster for c in clusters])
     relabel = np.full(len(surfaces) + 1, -1, dtype=np.int32)
     for c in clusters:
         relabel[c.voxels_source] = c.cluster.id
@@ -182,6 +186,35 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     progress(1.0, "done")
     return Segmentation(len(points), grid, tuple(c.cluster for c in clusters), labels, irs, thr, sigma,
                         grid.histogram(), timings)
+
+
+def _refine_irs(irs: np.ndarray, clusters: list) -> np.ndarray:
+    """Snap each IRS axis to the normal of the largest plane cluster along it (cluster fits are far more
+    accurate than the voxel-normal directions of S), then re-orthonormalise."""
+    axes = []
+    for axis in irs[:2]:
+        best = max((c for c in clusters if c.type == "plane" and abs(float(c.normal @ axis)) > 0.99),
+                   key=lambda c: len(c.points), default=None)
+        a = axis if best is None else best.normal * np.sign(float(best.normal @ axis))
+        axes.append(a / np.linalg.norm(a))
+    x = axes[0]
+    y = axes[1] - (axes[1] @ x) * x
+    y /= np.linalg.norm(y)
+    return np.vstack([x, y, np.cross(x, y)])
+
+
+def _majority_owner(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> np.ndarray:
+    """Per occupied voxel, the label most of its assigned points carry (-1 if none)."""
+    ok = labels >= 0
+    key = grid.point_voxel[ok].astype(np.int64) * n_surfaces + labels[ok]
+    uniq, counts = np.unique(key, return_counts=True)
+    vox, lab = uniq // n_surfaces, uniq % n_surfaces
+    order = np.lexsort((-counts, vox))
+    vox, lab = vox[order], lab[order]
+    first = np.r_[True, vox[1:] != vox[:-1]]
+    owner = np.full(len(grid.keys), -1, dtype=np.int64)
+    owner[vox[first]] = lab[first]
+    return owner
 
 
 def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng):

@@ -147,16 +147,20 @@ def auto_shape(points: np.ndarray, target: float = 45.0, seed: int = 0) -> tuple
     return tuple(int(2 ** r) for r in levels)
 
 
-def gamma_for_planes(lo: np.ndarray, size: np.ndarray, positions: list) -> np.ndarray:
-    """Offset γ per axis putting the given plane positions (per axis lists, mm) mid-voxel (circular mean)."""
+def gamma_for_planes(lo: np.ndarray, extent: np.ndarray, shape: tuple, positions: list) -> np.ndarray:
+    """Offset γ per axis that puts the given plane positions (per-axis lists, mm) as close to mid-voxel as
+    possible, knowing that γ also enlarges the voxels (size = (extent + γ) / k): a 1-D search over γ."""
     gamma = np.zeros(3)
     for axis in range(3):
         pos = np.asarray(positions[axis] if axis < len(positions) else [], dtype=np.float64)
         if pos.size == 0:
             continue
-        phase = 2 * np.pi * ((pos - lo[axis]) / size[axis])
-        mean = np.angle(np.mean(np.exp(1j * phase)))  # where the planes sit within a voxel, on average
-        gamma[axis] = ((np.pi - mean) / (2 * np.pi) % 1.0) * size[axis]
+        k = shape[axis]
+        cand = np.linspace(0.0, 2 * extent[axis] / k, 4001)[:-1]  # up to two voxels of enlargement
+        size = (extent[axis] + cand) / k
+        phase = ((pos[None, :] - lo[axis] + cand[:, None]) / size[:, None]) % 1.0
+        cost = np.abs(phase - 0.5).max(axis=1)  # the worst plane decides
+        gamma[axis] = cand[int(np.argmin(cost))]
     return gamma
 
 
@@ -171,9 +175,7 @@ def voxelize(points: np.ndarray, voxels: str | tuple | None = "auto", gamma: np.
     k = np.array(shape, dtype=np.float64)
     size = extent / k
     if plane_positions is not None and gamma is None:
-        gamma = np.zeros(3)
-        for _ in range(8):  # γ enlarges the voxels a little, which moves the phases: iterate to a fixed point
-            gamma = gamma_for_planes(lo, (extent + gamma) / k, plane_positions)
+        gamma = gamma_for_planes(lo, extent, shape, plane_positions)
     gamma = np.zeros(3) if gamma is None else np.asarray(gamma, dtype=np.float64)
     if np.any(gamma):
         size = (extent + gamma) / k  # the structure is enlarged by γ so it still covers the cloud

@@ -1,0 +1,60 @@
+"""``voxinspect segment SCAN --out segments.json [--labels-out labels.npy]``: the voxel segmentation, headless."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from freecad_voxinspect.cloud import read_cloud
+from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.progress import cli_progress
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scan", help="point cloud file (PLY, PCD, XYZ/ASC/PTS, E57), mm")
+    p.add_argument("--voxels", default="auto", help="'auto' or KXxKYxKZ powers of two, e.g. 32x16x8")
+    p.add_argument("--l2", type=float, default=0.01, help="L2 orientation norm ε for plane clustering")
+    p.add_argument("--bins", type=int, default=20, help="first-guess bin count of the variance threshold")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random sampling (MLESAC)")
+    p.add_argument("--out", required=True, help="segments.json to write")
+    p.add_argument("--labels-out", help="labels.npy to write: int32 cluster id per input point, -1 unassigned")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or table")
+
+
+def format_table(seg) -> str:
+    """A readable cluster table."""
+    rows = [f"{'id':>3} {'type':8} {'points':>8} {'rms µm':>7}  parameters"]
+    for c in seg.clusters:
+        if c.type == "plane":
+            par = f"n=({c.normal[0]:+.4f},{c.normal[1]:+.4f},{c.normal[2]:+.4f}) d={c.offset:.4f}"
+        else:
+            par = f"R={c.radius:.4f} axis=({c.axis[0]:+.4f},{c.axis[1]:+.4f},{c.axis[2]:+.4f})"
+        rows.append(f"{c.id:>3} {c.type:8} {len(c.points):>8} {c.rms * 1000:7.2f}  {par}")
+    return "\n".join(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    from freecad_voxinspect.segment import segment
+
+    if not (0 < args.l2 < 1):
+        raise InputError(f"--l2 must be between 0 and 1, got {args.l2}", field="--l2")
+    if args.bins < 2:
+        raise InputError(f"--bins must be at least 2, got {args.bins}", field="--bins")
+    points = read_cloud(args.scan)
+    with cli_progress("segment", enabled=not args.quiet) as progress:
+        seg = segment(points, voxels=args.voxels, l2=args.l2, bins=args.bins, seed=args.seed, progress=progress)
+    doc = seg.to_json()
+    doc["scan"] = str(args.scan)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=1))
+    if args.labels_out:
+        np.save(args.labels_out, seg.labels.astype(np.int32))
+    if not args.quiet:
+        print(format_table(seg))
+        print(f"{len(seg.clusters)} clusters, {doc['unassigned']} of {seg.n_points} points unassigned, "
+              f"grid {'x'.join(map(str, seg.grid.shape))}, {seg.timings['total']:.2f} s")
+    return 0
