@@ -1,0 +1,301 @@
+"""Scan → CAD alignment without fixture or manual picking [thesis Ch. 5 §1.1, beyond it for the pose search].
+
+Coarse: the segmentation's clusters are compared with the nominal faces. Candidate rotations map the scan's
+IRS onto the nominal's dominant directions (the 24 signed axis permutations) and, for parts whose most
+populated directions are not orthogonal, pairs of large clusters onto pairs of nominal directions with the
+same angle. For every rotation the translation is voted per nominal axis from plane offsets and cylinder axis
+positions. A pose scores the share of clustered points that land on a nominal face of the same type,
+orientation and offset/radius, with the toleranced faces counting double (near-symmetric parts keep the pose
+that explains what is measured). Fine: robust point-to-plane ICP (open3d, Tukey loss, shrinking
+correspondence distance) against dense samples of the nominal faces, run on the best coarse poses; the one
+with most inliers wins. The runner-up's score is reported so a near-symmetry is never silent.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from freecad_voxinspect.errors import InspectionError
+from freecad_voxinspect.nominal import Nominal
+from freecad_voxinspect.progress import ProgressFn, null_progress
+from freecad_voxinspect.sampling import SurfaceSamples
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The 4×4 scan → CAD transform, ICP rms and inlier fraction, and how sure the pose search was."""
+
+    matrix: np.ndarray
+    rms: float
+    fitness: float
+    score: float
+    runner_up: float
+    ambiguous: bool
+    candidates: int
+    notes: tuple = field(default_factory=tuple)
+
+    def to_json(self) -> dict:
+        return {"matrix": [[float(x) for x in row] for row in self.matrix], "rms": float(self.rms),
+                "fitness": float(self.fitness), "score": float(self.score), "runner_up": float(self.runner_up),
+                "ambiguous": bool(self.ambiguous), "candidates": int(self.candidates), "notes": list(self.notes)}
+
+
+@dataclass(frozen=True)
+class _Feature:
+    kind: str            # plane | cylinder
+    direction: np.ndarray  # plane normal / cylinder axis (unit)
+    point: np.ndarray    # plane point / point on axis
+    radius: float
+    weight: float
+    name: str = ""
+
+
+def _signed_permutations() -> list:
+    mats = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1, -1), repeat=3):
+            m = np.zeros((3, 3))
+            for r, (c, s) in enumerate(zip(perm, signs)):
+                m[r, c] = s
+            if np.linalg.det(m) > 0:
+                mats.append(m)
+    return mats
+
+
+def nominal_features(nominal: Nominal) -> list:
+    """Plane and cylinder faces of the nominal as alignment features (weight = area)."""
+    feats = []
+    for f in nominal.faces:
+        if f.kind == "plane":
+            feats.append(_Feature("plane", np.asarray(f.params["normal"], float), np.asarray(f.params["point"], float),
+                                  0.0, float(f.area), f.name))
+        elif f.kind == "cylinder":
+            feats.append(_Feature("cylinder", np.asarray(f.params["axis"], float),
+                                  np.asarray(f.params["center"], float), float(f.params["radius"]), float(f.area),
+                                  f.name))
+    return feats
+
+
+def cluster_features(clusters) -> list:
+    """Segmentation clusters as alignment features (weight = points)."""
+    feats = []
+    for c in clusters:
+        if c.type == "plane":
+            feats.append(_Feature("plane", np.asarray(c.normal), np.asarray(c.normal) * c.offset, 0.0,
+                                  float(len(c.points)), str(c.id)))
+        else:
+            feats.append(_Feature("cylinder", np.asarray(c.axis), np.asarray(c.axis_point), float(c.radius),
+                                  float(len(c.points)), str(c.id)))
+    return feats
+
+
+def dominant_directions(features: list, cos_tol: float = np.cos(np.radians(2.0))) -> tuple:
+    """Sign-free directions of planes and cylinder axes, merged within 2°, with summed weights (descending)."""
+    dirs, weights = [], []
+    for f in sorted(features, key=lambda f: -f.weight):
+        for i, d in enumerate(dirs):
+            if abs(float(d @ f.direction)) >= cos_tol:
+                weights[i] += f.weight
+                break
+        else:
+            dirs.append(f.direction / np.linalg.norm(f.direction))
+            weights.append(f.weight)
+    order = np.argsort(-np.asarray(weights))
+    return np.array(dirs)[order] if dirs else np.zeros((0, 3)), np.asarray(weights)[order]
+
+
+def frame_from_directions(dirs: np.ndarray) -> np.ndarray | None:
+    """Rows: the first direction, the first one orthogonal to it (within ~6°), their cross product."""
+    if len(dirs) == 0:
+        return None
+    x = dirs[0]
+    for d in dirs[1:]:
+        if abs(float(d @ x)) < 0.1:
+            y = d - (d @ x) * x
+            y /= np.linalg.norm(y)
+            return np.vstack([x, y, np.cross(x, y)])
+    return None
+
+
+def _rotation_from_pairs(a1, a2, b1, b2) -> np.ndarray | None:
+    """Rotation R with R·a ≈ b for two direction pairs (Kabsch on the pairs and their cross product)."""
+    A = np.vstack([a1, a2, np.cross(a1, a2)])
+    B = np.vstack([b1, b2, np.cross(b1, b2)])
+    if np.linalg.norm(A[2]) < 0.1 or np.linalg.norm(B[2]) < 0.1:
+        return None
+    u, _, vt = np.linalg.svd(B.T @ A)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1, 1, d]) @ vt
+
+
+def candidate_rotations(scan_irs: np.ndarray, scan_dirs: np.ndarray, nom_dirs: np.ndarray,
+                        max_pairs: int = 4) -> list:
+    """Scan → CAD rotations to try (deduplicated)."""
+    cands = []
+    nom_frame = frame_from_directions(nom_dirs)
+    if nom_frame is not None:
+        for P in _signed_permutations():
+            cands.append(nom_frame.T @ P @ scan_irs)
+    top_s, top_n = scan_dirs[:max_pairs], nom_dirs[: max_pairs + 2]
+    for (i, j) in itertools.combinations(range(len(top_s)), 2):
+        ang_s = abs(float(top_s[i] @ top_s[j]))
+        for (k, l) in itertools.permutations(range(len(top_n)), 2):
+            if abs(abs(float(top_n[k] @ top_n[l])) - ang_s) > 0.035:
+                continue
+            for s1, s2 in itertools.product((1, -1), repeat=2):
+                R = _rotation_from_pairs(top_s[i], top_s[j], s1 * top_n[k], s2 * top_n[l])
+                if R is not None and np.linalg.det(R) > 0:
+                    cands.append(R)
+    unique = []
+    for R in cands:
+        if not any(np.abs(R - U).max() < 1e-3 for U in unique):
+            unique.append(R)
+    return unique
+
+
+def _same_orientation(a: _Feature, b: _Feature, cos_tol: float) -> bool:
+    return a.kind == b.kind and abs(float(a.direction @ b.direction)) >= cos_tol
+
+
+def _vote_translation(R: np.ndarray, scan_feats: list, nom_feats: list, frame: np.ndarray, tol: float,
+                      cos_tol: float) -> np.ndarray:
+    """Translation voted per frame axis from plane offsets and cylinder axis positions."""
+    moved = [_Feature(f.kind, R @ f.direction, R @ f.point, f.radius, f.weight) for f in scan_feats]
+    t = np.zeros(3)
+    for e in frame:
+        cand, pairs = [], []
+        for s in moved:
+            for n in nom_feats:
+                if not _same_orientation(s, n, cos_tol):
+                    continue
+                if s.kind == "plane" and abs(float(n.direction @ e)) >= cos_tol:
+                    pairs.append((s, n))
+                    cand.append(float(e @ (n.point - s.point)))
+                elif s.kind == "cylinder" and abs(float(n.direction @ e)) < 0.05 and \
+                        abs(s.radius - n.radius) <= max(tol, 0.1 * n.radius):
+                    pairs.append((s, n))
+                    cand.append(float(e @ (n.point - s.point)))
+        if not cand:
+            continue
+        cand = np.asarray(cand)
+        scores = np.zeros(len(cand))
+        for (s, n), c in zip(pairs, cand):
+            scores += s.weight * (np.abs(cand - c) <= tol)
+        t += cand[int(np.argmax(scores))] * e
+    return t
+
+
+def pose_score(R: np.ndarray, t: np.ndarray, scan_feats: list, nom_feats: list, tol: float, cos_tol: float,
+               toleranced: set) -> float:
+    """Share of clustered points on a matching nominal face (toleranced faces weigh double)."""
+    total = sum(f.weight for f in scan_feats) or 1.0
+    got = 0.0
+    for s in scan_feats:
+        d, p = R @ s.direction, R @ s.point + t
+        best = 0.0
+        for n in nom_feats:
+            if s.kind != n.kind or abs(float(d @ n.direction)) < cos_tol:
+                continue
+            if s.kind == "plane":
+                ok = abs(float(n.direction @ (p - n.point))) <= tol
+            else:
+                off = p - n.point
+                off = off - (off @ n.direction) * n.direction
+                ok = np.linalg.norm(off) <= tol and abs(s.radius - n.radius) <= max(tol, 0.05 * n.radius)
+            if ok:
+                best = max(best, 2.0 if n.name in toleranced else 1.0)
+        got += s.weight * best
+    return got / total
+
+
+def _icp(source: np.ndarray, target: SurfaceSamples, init: np.ndarray, distances: tuple) -> np.ndarray:
+    import open3d as o3d
+
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source))
+    tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target.points))
+    tgt.normals = o3d.utility.Vector3dVector(target.normals)
+    T = init.copy()
+    for dist in distances:
+        loss = o3d.pipelines.registration.TukeyLoss(k=dist)
+        est = o3d.pipelines.registration.TransformationEstimationPointToPlane(loss)
+        crit = o3d.pipelines.registration.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7,
+                                                                 max_iteration=30)
+        T = np.asarray(o3d.pipelines.registration.registration_icp(src, tgt, dist, T, est, crit).transformation)
+    return T
+
+
+def residuals(points: np.ndarray, target: SurfaceSamples, T: np.ndarray, tree=None) -> tuple:
+    """Point-to-plane residuals of transformed points against their nearest nominal sample, and that distance."""
+    from scipy.spatial import cKDTree
+
+    tree = tree or cKDTree(target.points)
+    moved = points @ T[:3, :3].T + T[:3, 3]
+    dist, idx = tree.query(moved, k=1, workers=-1)
+    return np.einsum("ij,ij->i", moved - target.points[idx], target.normals[idx]), dist
+
+
+def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSamples,
+          toleranced: set = frozenset(), seed: int = 0, tol: float | None = None, top: int = 3,
+          progress: ProgressFn = null_progress) -> Alignment:
+    """Find the rigid transform scan → CAD (see module docstring)."""
+    nom_feats = nominal_features(nominal)
+    scan_feats = cluster_features(segmentation.clusters)
+    if not scan_feats:
+        raise InspectionError("the segmentation found no plane or cylinder in the scan: nothing to align")
+    if not nom_feats:
+        raise InspectionError(f"{nominal.name} has no plane or cylinder face: nothing to align to")
+    diag = float(np.linalg.norm(nominal.bbox[1] - nominal.bbox[0])) if np.any(nominal.bbox) else 100.0
+    tol = tol if tol is not None else max(0.2, 0.005 * diag)
+    cos_tol = np.cos(np.radians(2.0))
+    nom_dirs, _ = dominant_directions(nom_feats)
+    scan_dirs, _ = dominant_directions(scan_feats)
+    frame = frame_from_directions(nom_dirs)
+    if frame is None:
+        frame = np.eye(3)
+    rotations = candidate_rotations(np.asarray(segmentation.irs), scan_dirs, nom_dirs)
+    scored = []
+    for R in rotations:
+        t = _vote_translation(R, scan_feats, nom_feats, frame, tol, cos_tol)
+        scored.append((pose_score(R, t, scan_feats, nom_feats, tol, cos_tol, set(toleranced)), R, t))
+    scored.sort(key=lambda x: -x[0])
+    progress(0.4, "coarse alignment")
+    rng = np.random.default_rng(seed)
+    source = points if len(points) <= 20_000 else points[np.sort(rng.choice(len(points), 20_000, replace=False))]
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(samples.points)
+    spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
+    inlier = max(3.0 * float(segmentation.sigma), 0.01)
+    step = max(1, len(samples) // 60_000)  # point-to-plane ICP needs normals, not density
+    coarse = SurfaceSamples(samples.points[::step], samples.normals[::step], samples.face[::step])
+    coarse_spacing = spacing * np.sqrt(step)
+    results, seen = [], []
+    for score, R, t in scored:
+        if len(results) >= top or score <= 0:
+            break
+        if any(np.abs(R - S).max() < 1e-3 and np.linalg.norm(t - u) < tol for S, u in seen):
+            continue
+        seen.append((R, t))
+        init = np.eye(4)
+        init[:3, :3], init[:3, 3] = R, t
+        T = _icp(source, coarse, init, (3 * tol, tol, 0.1, max(0.03, 2 * coarse_spacing)))
+        res, dist = residuals(source, samples, T, tree)
+        ok = (np.abs(res) <= inlier) & (dist <= 3 * spacing + inlier)
+        fitness = float(ok.mean())
+        rms = float(np.sqrt(np.mean(res[ok] ** 2))) if ok.any() else float("inf")
+        results.append((fitness, -rms, score, T, rms))
+    if not results:
+        raise InspectionError("no pose of the scan matches the CAD: is it a scan of this part?")
+    results.sort(key=lambda r: (round(r[0], 3), r[2], r[1]), reverse=True)  # inliers, then toleranced faces
+    fitness, _, score, T, rms = results[0]
+    runner = results[1][0] if len(results) > 1 else 0.0
+    notes = []
+    ambiguous = len(results) > 1 and runner >= fitness - 0.01
+    if ambiguous:
+        notes.append(f"near-symmetric part: a second pose explains {runner:.1%} of the points "
+                     f"against {fitness:.1%}; the pose that best explains the toleranced faces was kept")
+    progress(1.0, "fine alignment")
+    return Alignment(T, rms, fitness, score, runner, ambiguous, len(rotations), tuple(notes))

@@ -1,0 +1,70 @@
+"""``voxinspect inspect --cad CAD --scan SCAN [--plan P] --out results.json [--csv results.csv]``."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.progress import cli_progress
+
+CSV_COLUMNS = ("id", "characteristic", "features", "nominal", "lower", "upper", "value", "uncertainty", "verdict",
+               "reason", "points_used")
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cad", required=True, help="nominal part: STEP (AP242 PMI used when no --plan) or FCStd")
+    p.add_argument("--scan", required=True, help="point cloud (PLY, PCD, XYZ/ASC/PTS, E57) in any pose")
+    p.add_argument("--plan", help="protocol CSV/XLSX or plan.json (default: the CAD's PMI / inspection plan)")
+    p.add_argument("--out", required=True, help="results.json to write")
+    p.add_argument("--csv", help="also write the characteristics as CSV")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random sampling")
+    p.add_argument("--scan-units", choices=("auto", "mm", "m"), default="auto",
+                   help="units of the scan; auto detects a scan in metres and converts it (reported)")
+    p.add_argument("--instrument-u", type=float, default=0.0039,
+                   help="instrument uncertainty term in mm (default 0.0039, the thesis' laser)")
+    p.add_argument("--edge-margin", type=float, default=0.15, help="points closer to a face edge are ignored (mm)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+
+
+def write_csv(path: str | Path, result: dict) -> None:
+    """One row per characteristic, the columns of CSV_COLUMNS."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for c in result["characteristics"]:
+            row = dict(c, features=";".join(c["features"]))
+            w.writerow(["" if row.get(k) is None else row.get(k) for k in CSV_COLUMNS])
+
+
+def run(args: argparse.Namespace) -> int:
+    from freecad_voxinspect.inspect import inspect_files
+
+    if args.instrument_u < 0:
+        raise InputError("must not be negative", field="--instrument-u")
+    for path in (args.cad, args.scan) + ((args.plan,) if args.plan else ()):
+        if not Path(path).exists():
+            raise InputError("no such file", path)
+    with cli_progress("inspect", enabled=not args.quiet) as progress:
+        result = inspect_files(args.cad, args.scan, args.plan, seed=args.seed, progress=progress,
+                               scan_units=args.scan_units, instrument=args.instrument_u,
+                               edge_margin=args.edge_margin)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=float))
+    if args.csv:
+        write_csv(args.csv, result)
+    for w in result.get("warnings", []):
+        print(f"voxinspect inspect: warning: {w}", file=sys.stderr)
+    if not args.quiet:
+        counts = {}
+        for c in result["characteristics"]:
+            counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+            val = "—" if c["value"] is None else f"{c['value']:.4f}"
+            print(f"{c['id']:>8} {c['characteristic']:16} {val:>10}  {c['verdict']}"
+                  + (f"  ({c['reason']})" if c["reason"] else ""))
+        print(", ".join(f"{v}: {n}" for v, n in sorted(counts.items())) or "no characteristic")
+    return 0

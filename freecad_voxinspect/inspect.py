@@ -1,0 +1,232 @@
+"""The inspection pipeline: a raw scan in any pose + the nominal + the plan → a verdict per characteristic.
+
+units check → segment (segment.py) → align (align.py: coarse pose search + robust ICP) → match faces and
+select their points (match.py) → measure (measure/) → decide (decide.py, ISO 14253-1) → the ``results.json``
+document. Nothing is guessed silently: a scan in metres is detected and scaled with a warning, a scan that does
+not fit the part (another part, 90 % outliers) leaves every characteristic "not measured" with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from freecad_voxinspect.align import align
+from freecad_voxinspect.decide import decide
+from freecad_voxinspect.errors import InspectionError, VoxInspectError
+from freecad_voxinspect.match import match_faces
+from freecad_voxinspect.measure import INSTRUMENT_U, FacePoints, measure_characteristic
+from freecad_voxinspect.nominal import Nominal
+from freecad_voxinspect.plan.model import absolute_limits, is_face_name, parse_datum_ref
+from freecad_voxinspect.progress import ProgressFn, null_progress, scaled
+from freecad_voxinspect.sampling import sample_surface
+from freecad_voxinspect.segment import segment
+
+MIN_FITNESS = 0.5  # below this share of scan points on the CAD after ICP, the scan is not of this part
+
+
+def check_units(points: np.ndarray, nominal: Nominal, scan_units: str = "auto") -> tuple:
+    """(points in mm, warning or ''): scale a scan in metres; refuse sizes that match neither mm nor m."""
+    if scan_units == "m":
+        return points * 1000.0, "scan converted from metres to millimetres (--scan-units m)"
+    if scan_units not in ("auto", "mm"):
+        raise VoxInspectError(f"unknown scan units '{scan_units}' (use mm, m or auto)")
+    cad = np.sort(nominal.bbox[1] - nominal.bbox[0])
+    centred = points[:: max(1, len(points) // 20000)]
+    centred = centred - centred.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    proj = centred @ vt.T
+    ext = np.sort(np.percentile(proj, 99.5, axis=0) - np.percentile(proj, 0.5, axis=0))
+    ratio = float(np.median(ext / np.maximum(cad, 1e-9)))
+    if 0.2 <= ratio <= 5:
+        return points, ""
+    if 0.0002 <= ratio <= 0.005:
+        if scan_units == "auto":
+            return points * 1000.0, (f"the scan is about 1/1000 of the CAD's size ({ext.max():.4g} vs "
+                                     f"{cad.max():.4g}): read as metres and converted to millimetres")
+        raise InspectionError(f"the scan is about 1/1000 of the CAD's size ({ext.max():.4g} vs {cad.max():.4g} mm):"
+                              " it looks like metres — use --scan-units m")
+    raise InspectionError(f"the scan's size ({ext.max():.4g}) does not match the CAD's ({cad.max():.4g} mm) in "
+                          "mm or in m: wrong units, or a scan of another part")
+
+
+def _finite_or_none(x):
+    return None if x is None or (isinstance(x, float) and math.isinf(x)) else x
+
+
+def _face_points(nominal: Nominal, name: str, matches: dict, cad_points: np.ndarray) -> FacePoints | None:
+    face = nominal.face(name)
+    m = matches.get(name)
+    if m is None or m.reason:
+        return None
+    return FacePoints(name, face.kind, face.params, cad_points[m.points])
+
+
+def _datum_faces(ch, plan) -> list:
+    """[(label, [face names])] of a characteristic's datum reference frame, in precedence order."""
+    out = []
+    for comp in ch.datums:
+        for label, _mods in parse_datum_ref(comp):
+            if is_face_name(label):
+                out.append((label, [label]))
+            else:
+                try:
+                    out.append((label, list(plan.datum(label).features)))
+                except KeyError:
+                    out.append((label, []))
+    return out
+
+
+def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, seed: int = 0,
+                 instrument: float = INSTRUMENT_U) -> list:
+    """Measure and decide every characteristic; returns the results.json characteristic entries."""
+    names = set(nominal.face_names)
+    out = []
+    for k, ch in enumerate(plan.characteristics):
+        rng = np.random.default_rng([seed, k])
+        lo, hi = absolute_limits(ch)
+        entry = {"id": ch.id, "characteristic": ch.characteristic, "features": list(ch.features),
+                 "datums": list(ch.datums), "nominal": ch.nominal, "lower": ch.lower, "upper": ch.upper,
+                 "lower_limit": _finite_or_none(lo), "upper_limit": _finite_or_none(hi),
+                 "value": None, "uncertainty": None, "verdict": "not measured", "reason": "", "methods": {},
+                 "points_used": 0, "label": ch.label}
+        missing = [f for f in ch.features if f not in names]
+        feats, reasons = [], []
+        for f in ch.features:
+            if f in missing:
+                continue
+            fp = _face_points(nominal, f, matches, cad_points)
+            if fp is None:
+                reasons.append(matches[f].reason)
+            else:
+                feats.append(fp)
+        datums = {}
+        for label, faces in _datum_faces(ch, plan):
+            bad = [f for f in faces if f not in names]
+            if not faces or bad:
+                reasons.append(f"datum {label} has no valid face in the CAD" + (f" ({', '.join(bad)})" if bad else ""))
+                continue
+            pts = [_face_points(nominal, f, matches, cad_points) for f in faces]
+            pts = [p for p in pts if p is not None]
+            if not pts:
+                reasons.append(f"datum {label}: " + "; ".join(matches[f].reason for f in faces))
+                continue
+            first = pts[0]
+            datums[label] = FacePoints(label, first.kind, first.params, np.vstack([p.points for p in pts]))
+        if missing:
+            entry["reason"] = (f"face(s) {', '.join(missing)} not in the CAD (valid: Face1 … "
+                               f"Face{len(nominal.faces)})")
+        elif reasons:
+            entry["reason"] = "; ".join(reasons)
+        else:
+            m = measure_characteristic(ch.characteristic, feats, datums, ch.nominal, rng, instrument)
+            entry.update(value=m.value, uncertainty=m.uncertainty, methods=m.methods, points_used=m.points_used,
+                         reason=m.reason)
+            if m.value is not None:
+                geometric = ch.is_geometric
+                entry["verdict"] = decide(m.value, m.uncertainty, None if geometric else _finite_or_none(lo),
+                                          _finite_or_none(hi))
+        out.append(entry)
+    return out
+
+
+def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instrument: float = INSTRUMENT_U,
+            band: float | None = None, edge_margin: float = 0.15, scan_units: str = "auto", scan_name: str = "",
+            part_name: str | None = None, segment_options: dict | None = None,
+            progress: ProgressFn = null_progress) -> dict:
+    """Inspect one scan against the nominal and the plan; returns the ``results.json`` document."""
+    t0 = time.perf_counter()
+    timings, warnings = {}, []
+
+    def lap(name, t):
+        timings[name] = round(time.perf_counter() - t, 4)
+        return time.perf_counter()
+
+    points = np.asarray(points, dtype=np.float64)
+    points, note = check_units(points, nominal, scan_units)
+    if note:
+        warnings.append(note)
+    t = time.perf_counter()
+    progress(0.0, "segment")
+    seg = segment(points, seed=seed, progress=scaled(progress, 0.0, 0.45), **(segment_options or {}))
+    t = lap("segment", t)
+    progress(0.45, "sample nominal")
+    area = sum(f.area for f in nominal.faces)
+    spacing = max(0.03, float(np.sqrt(area / 250_000)))
+    samples = sample_surface(nominal, spacing=spacing, rng=np.random.default_rng(seed))
+    t = lap("nominal_samples", t)
+    toleranced = set(plan.faces()) if plan is not None else set()
+    result = {"part": part_name or nominal.name, "scan": scan_name, "points": int(len(points)),
+              "units": "mm", "warnings": warnings}
+    try:
+        alignment = align(points, seg, nominal, samples, toleranced, seed=seed,
+                          progress=scaled(progress, 0.45, 0.75))
+    except InspectionError as exc:
+        alignment = None
+        failure = str(exc)
+    t = lap("align", t)
+    if alignment is not None and alignment.fitness < MIN_FITNESS:
+        failure = (f"only {alignment.fitness:.0%} of the scan lies on the CAD after alignment: the scan is not of "
+                   f"this part, or is mostly outliers")
+        warnings.append(failure)
+        alignment_ok = False
+    else:
+        alignment_ok = alignment is not None
+    if alignment is not None:
+        result["alignment"] = alignment.to_json()
+        warnings.extend(alignment.notes)
+    else:
+        result["alignment"] = {"matrix": None, "rms": None, "notes": [failure]}
+        warnings.append(failure)
+    progress(0.75, "match")
+    clusters_json = [c.to_json() for c in seg.clusters]
+    if alignment_ok:
+        T = alignment.matrix
+        cad_points = points @ T[:3, :3].T + T[:3, 3]
+        band_used = band if band is not None else max(0.3, 5 * alignment.rms)
+        matches, cluster_face = match_faces(cad_points, nominal, samples, seg.labels, seg.clusters, band=band_used,
+                                            edge_margin=edge_margin)
+        for cj, name in zip(clusters_json, cluster_face):
+            cj["face"] = name
+        t = lap("match", t)
+        progress(0.85, "measure")
+        chars = measure_plan(plan, nominal, matches, cad_points, seed, instrument) if plan is not None else []
+        result["faces"] = {k: {"points": int(len(m.points)), "clusters": list(m.clusters), "reason": m.reason}
+                           for k, m in matches.items()}
+    else:
+        for cj in clusters_json:
+            cj["face"] = None
+        chars = []
+        for ch in (plan.characteristics if plan is not None else ()):
+            lo, hi = absolute_limits(ch)
+            chars.append({"id": ch.id, "characteristic": ch.characteristic, "features": list(ch.features),
+                          "datums": list(ch.datums), "nominal": ch.nominal, "lower": ch.lower, "upper": ch.upper,
+                          "lower_limit": _finite_or_none(lo), "upper_limit": _finite_or_none(hi), "value": None,
+                          "uncertainty": None, "verdict": "not measured", "reason": failure, "methods": {},
+                          "points_used": 0, "label": ch.label})
+    t = lap("measure", t)
+    result["segmentation"] = {"voxels": list(seg.grid.shape), "noise_sigma": seg.sigma,
+                              "clusters": len(seg.clusters), "timings": seg.timings}
+    result["clusters"] = clusters_json
+    result["characteristics"] = chars
+    timings["total"] = round(time.perf_counter() - t0, 4)
+    result["timings"] = timings
+    progress(1.0, "done")
+    return result
+
+
+def inspect_files(cad_path, scan_path, plan_path=None, *, seed: int = 0, progress: ProgressFn = null_progress,
+                  **options) -> dict:
+    """File-level entry (CLI, batch): read the CAD (through the FreeCAD shell), the scan and the plan."""
+    from freecad_voxinspect.cloud import read_cloud
+    from freecad_voxinspect.freecad.shapes import load_nominal
+    from freecad_voxinspect.plan import load_plan
+
+    nominal = load_nominal(cad_path)
+    plan = load_plan(cad_path, plan_path)  # unknown faces are reported per characteristic, not fatal
+    points = read_cloud(scan_path)
+    return inspect(nominal, points, plan, seed=seed, scan_name=str(scan_path), part_name=Path(cad_path).stem,
+                   progress=progress, **options)

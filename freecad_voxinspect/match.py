@@ -1,0 +1,130 @@
+"""Matching the aligned scan to the nominal faces, and selecting each face's points for measurement.
+
+Every aligned scan point takes the face of its nearest dense nominal sample. A face's points are those within
+``band`` of its exact surface and at least ``edge_margin`` away from the face's boundary (distance to points
+sampled along the boundary edges of its tessellation), so that fillets, edges and a bad cluster boundary
+cannot bias a measurement. Then the face's own surface (plane or cylinder) is fitted and points beyond 4
+robust σ of it are dropped twice: outliers and stray neighbours go, a real warp (which widens σ) stays.
+Each segmentation cluster is labelled with the face most of its points fall on (same type), so a face split
+into several clusters simply has several; a face with too few points is "not measured", with the reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from freecad_voxinspect.errors import VoxInspectError
+from freecad_voxinspect.fit import axis_distances, fit_cylinder, fit_plane
+from freecad_voxinspect.nominal import Nominal, NominalFace
+from freecad_voxinspect.sampling import SurfaceSamples
+
+
+@dataclass(frozen=True)
+class FaceMatch:
+    """Points (indices into the scan) selected for one nominal face, its clusters, and why it may be empty."""
+
+    name: str
+    points: np.ndarray
+    clusters: tuple
+    reason: str = ""
+
+
+def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
+    """Signed distance to the face's exact surface (outward positive) for planes and cylinders, else None."""
+    if face.kind == "plane":
+        n = np.asarray(face.params["normal"], float)
+        return (pts - np.asarray(face.params["point"], float)) @ n
+    if face.kind == "cylinder":
+        d = axis_distances(pts, np.asarray(face.params["center"], float), np.asarray(face.params["axis"], float))
+        r = d - float(face.params["radius"])
+        return r if face.params.get("convex", True) else -r
+    return None
+
+
+def boundary_points(face: NominalFace, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` along the boundary edges of the face's tessellation (edges used by 1 triangle)."""
+    tris = np.asarray(face.triangles, dtype=np.int64)
+    if len(tris) == 0:
+        return np.zeros((0, 3))
+    edges = np.sort(np.vstack([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    border = uniq[counts == 1]
+    v = np.asarray(face.vertices, float)
+    a, b = v[border[:, 0]], v[border[:, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    steps = np.maximum(1, np.ceil(length / spacing)).astype(int)
+    t = np.concatenate([np.arange(s) / s for s in steps])
+    idx = np.repeat(np.arange(len(border)), steps)
+    return a[idx] + (b - a)[idx] * t[:, None]
+
+
+def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -> np.ndarray:
+    """Mask of the points within k robust σ of the face's own fitted surface."""
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(rounds):
+        if keep.sum() < 12:
+            break
+        try:
+            if face.kind == "plane":
+                f = fit_plane(pts[keep])
+                res = (pts - f.point) @ f.normal
+            elif face.kind == "cylinder":
+                f = fit_cylinder(pts[keep], face.params["axis"], face.params["center"], face.params["radius"])
+                res = axis_distances(pts, f.center, f.axis) - f.radius
+            else:
+                return keep
+        except VoxInspectError:
+            return keep
+        med = np.median(res[keep])
+        scale = 1.4826 * np.median(np.abs(res[keep] - med))
+        keep = np.abs(res - med) <= max(k * scale, 1e-6)
+    return keep
+
+
+def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples, labels: np.ndarray,
+                clusters, band: float = 0.3, edge_margin: float = 0.15, min_points: int = 20) -> tuple:
+    """({face name: FaceMatch}, [face name or None per cluster]) for points already in CAD coordinates."""
+    tree = cKDTree(samples.points)
+    dist, nearest = tree.query(points, k=1, workers=-1)
+    face_of = samples.face[nearest]
+    spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
+    matches = {}
+    order = np.argsort(face_of, kind="stable")
+    bounds = np.searchsorted(face_of[order], np.arange(len(nominal.faces) + 1))
+    for i, face in enumerate(nominal.faces):
+        cand = order[bounds[i]:bounds[i + 1]]
+        if len(cand) == 0:
+            matches[face.name] = FaceMatch(face.name, cand, (), f"no scan points on {face.name} "
+                                                              "(occluded or not scanned)")
+            continue
+        d = surface_distance(face, points[cand])
+        near = np.abs(d) <= band if d is not None else dist[cand] <= band
+        cand = cand[near]
+        edge = boundary_points(face, max(spacing / 2, 0.01))
+        if len(edge) and len(cand) and edge_margin > 0:
+            de, _ = cKDTree(edge).query(points[cand], k=1, workers=-1)
+            cand = cand[de >= edge_margin]
+        if len(cand) >= 12:
+            cand = cand[_trim(face, points[cand])]
+        reason = ""
+        if len(cand) < min_points:
+            reason = (f"only {len(cand)} scan points on {face.name} away from its edges "
+                      f"(occluded, not scanned, or the scan is not of this part)")
+        matches[face.name] = FaceMatch(face.name, np.sort(cand), (), reason)
+    cluster_face = []
+    for c in clusters:
+        faces, counts = np.unique(face_of[c.points], return_counts=True)
+        best = int(faces[np.argmax(counts)])
+        share = counts.max() / len(c.points)
+        nf = nominal.faces[best]
+        ok = share >= 0.5 and nf.kind == c.type
+        cluster_face.append(nf.name if ok else None)
+    per_face = {}
+    for c, name in zip(clusters, cluster_face):
+        if name:
+            per_face.setdefault(name, []).append(c.id)
+    matches = {k: FaceMatch(m.name, m.points, tuple(per_face.get(k, ())), m.reason) for k, m in matches.items()}
+    return matches, cluster_face
