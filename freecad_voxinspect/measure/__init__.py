@@ -1,0 +1,99 @@
+"""Measurement of one characteristic from the points of its faces (pure numpy/scipy).
+
+Input: for every feature and datum, the points already selected for one nominal face (CAD coordinates)
+plus that face's nominal parameters (``FacePoints``); output: a ``Measurement`` (value, expanded
+uncertainty U (k = 2), points used, every method's result, or no value and the reason).
+``measure_characteristic`` dispatches on the characteristic's kind to the modules below:
+
+distance.py (Chapter 5 §2.1 methods) · size.py (ISO 14405-1) · form.py (flatness, straightness,
+roundness, cylindricity) · orientation.py (parallelism, perpendicularity, angularity, angle) ·
+position.py (position, surface profile, coaxiality, runout) · uncertainty.py (the U model) — on top of fitting.py (LS
+features), filtering.py (noise filter for zones) and zone.py (Chebyshev LP).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from freecad_voxinspect.measure.distance import distance
+from freecad_voxinspect.measure.form import cylindricity, flatness, roundness, straightness
+from freecad_voxinspect.measure.orientation import angle, orientation
+from freecad_voxinspect.measure.position import coaxiality, position, profile, runout
+from freecad_voxinspect.measure.result import FacePoints, Measurement, not_measured
+from freecad_voxinspect.measure.size import size
+from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U
+
+__all__ = ["FacePoints", "Measurement", "measure_characteristic", "KINDS", "INSTRUMENT_U"]
+
+KINDS = ("distance", "diameter", "radius", "angle", "flatness", "straightness", "roundness", "cylindricity",
+         "parallelism", "perpendicularity", "angularity", "position", "concentricity", "coaxiality",
+         "circular_runout", "total_runout", "surface_profile", "symmetry", "line_profile")
+
+ALIASES = {"circularity": "roundness", "planarity": "flatness", "thickness": "distance", "length": "distance",
+           "runout": "circular_runout", "coaxial": "coaxiality", "profile": "surface_profile",
+           "profile_of_a_surface": "surface_profile", "profile_of_a_line": "line_profile"}
+
+UNSUPPORTED = ("symmetry", "line_profile")
+
+_KIND_OF_FACE = {"diameter": "cylinder", "radius": "cylinder", "roundness": "cylinder", "cylindricity": "cylinder",
+                 "flatness": "plane"}
+
+
+def _normalise(kind: str) -> str:
+    k = str(kind).strip().lower().replace("-", "_").replace(" ", "_")
+    return ALIASES.get(k, k)
+
+
+def measure_characteristic(kind: str, features: list, datums: dict, nominal: float | None,
+                           rng: np.random.Generator | None = None,
+                           instrument: float = INSTRUMENT_U) -> Measurement:
+    """Measure one characteristic: ``features`` (FacePoints, in the plan's order), ``datums`` (label →
+    FacePoints, in precedence order), ``nominal`` value (used to pick an angle's branch)."""
+    k = _normalise(kind)
+    features = list(features or [])
+    dats = list((datums or {}).values())
+    if k in UNSUPPORTED:
+        return not_measured(f"not supported yet: {k}")
+    if k not in KINDS:
+        return not_measured(f"unknown characteristic '{kind}' (known: {', '.join(KINDS)})")
+    if not features:
+        return not_measured(f"{kind}: no feature face given")
+    first = features[0]
+    want = _KIND_OF_FACE.get(k)
+    if want and first.kind != want:
+        return not_measured(f"{k} needs a {'cylindrical' if want == 'cylinder' else 'planar'} face "
+                            f"({first.name} is a {first.kind})")
+    if k in ("distance", "angle"):
+        others = features[1:] + dats
+        if not others:
+            return not_measured(f"{k} needs two faces (got only {first.name})")
+        if k == "distance":
+            return distance(first, others[0], rng, instrument)
+        return angle(first, others[0], nominal, instrument)
+    if k in ("diameter", "radius"):
+        return size(first, k == "radius", instrument)
+    if k == "flatness":
+        return flatness(first, instrument)
+    if k == "straightness":
+        return straightness(first, instrument)
+    if k == "roundness":
+        return roundness(first, instrument)
+    if k == "cylindricity":
+        return cylindricity(first, instrument)
+    if k in ("parallelism", "perpendicularity", "angularity"):
+        if not dats:
+            return not_measured(f"{k} of {first.name} needs a datum")
+        return orientation(k, first, dats, instrument)
+    if k == "position":
+        if not dats:
+            return not_measured(f"position of {first.name} needs datums")
+        return position(first, dats, instrument)
+    if k == "surface_profile":
+        return profile(first, dats, instrument)
+    # concentricity / coaxiality / runout: relative to a datum cylinder (or a second feature)
+    ref = dats[0] if dats else (features[1] if len(features) > 1 else None)
+    if ref is None:
+        return not_measured(f"{k} of {first.name} needs a datum axis")
+    if k in ("concentricity", "coaxiality"):
+        return coaxiality(first, ref, instrument)
+    return runout(first, ref, total=(k == "total_runout"), instrument=instrument)

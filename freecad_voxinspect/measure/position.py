@@ -1,0 +1,222 @@
+"""Location tolerances relative to a datum reference frame (ISO 5459 / ISO 1101): position of a cylinder
+axis (or of a plane) and surface profile relative to planar datums A|B|C, and coaxiality/concentricity
+and runout relative to a datum axis.
+
+Datum reference frame (DRF): A primary — its LS plane fixes axis 1 = n_A and the origin along it;
+B secondary — axis 2 = n_B orthogonalised to n_A, B's plane placed at the mean of its points along that
+axis; C tertiary — axis 3 = n_A × axis 2 (sign of n_C), C's plane at the mean of its points along it.
+The origin is the intersection of the three datum planes. A missing datum leaves its degrees of freedom
+to the CAD frame (the alignment), identically for the nominal and the measured frame. The nominal DRF
+is built the same way from the nominal datum faces, and the nominal feature is expressed in it.
+
+Position of an axis (the value): the measured LS axis, limited to the feature length (its end points
+E₁, E₂ = the extreme projections of the face's points), is expressed in the measured DRF and compared
+with the nominal axis in the nominal DRF: value = 2·max(dist(E₁), dist(E₂)) from the nominal axis, the
+diameter of the smallest cylindrical zone coaxial with the true position that contains the (straight)
+derived axis — the distance to a line is convex along a segment, so the ends are the worst points.
+Position of a plane: 2·max |distance| of the robust filtered points from the nominal plane.
+Surface profile (plane or cylinder face): 2·max |deviation| of the robust filtered points from the nominal
+surface, in the DRF — without datums in the CAD frame, i.e. relative to the best-fit alignment of the
+whole scan (the usual "best-fit profile"). Coaxiality: the same as position with the datum's LS axis as
+the true position. Circular runout: in sections along
+the datum axis, max − min of the robust points' distances to it, worst section; total runout over the
+whole face.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from freecad_voxinspect.measure.fitting import cylinder_surface, plane_surface, unit
+from freecad_voxinspect.measure.result import Degenerate, FacePoints, Measurement, as_points, guarded
+from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U, expanded, mean_u, zone_u
+
+MAX_SECTIONS = 25
+
+
+@dataclass(frozen=True)
+class DatumFrame:
+    """Rows of ``rotation`` are the DRF axes in CAD coordinates; ``origin`` in CAD coordinates; ``offset_u``
+    the standard uncertainty (mm) of each datum plane's location, ``tilt_u`` of the primary's normal (rad)."""
+
+    rotation: np.ndarray
+    origin: np.ndarray
+    names: tuple
+    offset_u: tuple = ()
+    tilt_u: float = 0.0
+
+    def to_local(self, pts: np.ndarray) -> np.ndarray:
+        return (np.atleast_2d(pts) - self.origin) @ self.rotation.T
+
+    def direction(self, v: np.ndarray) -> np.ndarray:
+        return self.rotation @ np.asarray(v, float)
+
+
+def _fallback_axis(n_a: np.ndarray) -> np.ndarray:
+    """The CAD axis least aligned with the nominal primary normal (used when B is missing)."""
+    return np.eye(3)[int(np.argmin(np.abs(n_a)))]
+
+
+def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
+    """DRF from up to three planar datums (FacePoints, in precedence order), measured from their points or
+    nominal from their parameters."""
+    if not datums:
+        raise Degenerate("a datum reference frame needs at least one datum")
+    planes = []
+    for dat in datums[:3]:
+        if dat.kind != "plane":
+            raise Degenerate(f"datum {dat.name} is a {dat.kind}: only planar datums are supported in a DRF yet")
+        n0 = unit(dat.params["normal"])
+        if measured:
+            s = plane_surface(as_points(dat, 3, "a datum plane"), n0, dat.name)
+            planes.append((s.fit.normal, s.points, mean_u(s.fit.sigma, s.fit.n), float(np.max(s.fit.tilt_u))))
+        else:
+            planes.append((n0, np.asarray(dat.params["point"], float)[None, :], 0.0, 0.0))
+    fallback = _fallback_axis(unit(datums[0].params["normal"]))
+    d1 = planes[0][0]
+    if len(planes) > 1:
+        nb = planes[1][0]
+        if abs(np.dot(nb, d1)) > 1 - 1e-6:
+            raise Degenerate(f"datum {datums[1].name} is parallel to {datums[0].name}: it cannot be secondary")
+        d2 = unit(nb - d1 * np.dot(nb, d1))
+    else:
+        d2 = unit(fallback - d1 * np.dot(fallback, d1))
+    d3 = np.cross(d1, d2)
+    if len(planes) > 2:
+        if abs(np.dot(planes[2][0], d3)) < 1e-6:
+            raise Degenerate(f"datum {datums[2].name} does not constrain a third direction")
+        if np.dot(planes[2][0], d3) < 0:
+            d3 = -d3
+    rot = np.array([d1, d2, d3])
+    rhs = np.zeros(3)
+    for k, (_, pts, _, _) in enumerate(planes):
+        rhs[k] = float(np.mean(pts @ rot[k]))
+    origin = np.linalg.solve(rot, rhs)
+    return DatumFrame(rot, origin, tuple(d.name for d in datums[:3]), tuple(p[2] for p in planes), planes[0][3])
+
+
+def _point_line(p: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    q = p - c
+    return q - np.outer(q @ d, d)
+
+
+@guarded
+def position(feature: FacePoints, datums: list, instrument: float = INSTRUMENT_U) -> Measurement:
+    """Position (mm, diameter of the zone for an axis, width for a plane) relative to planar datums."""
+    drf_m = datum_frame(datums, measured=True)
+    drf_n = datum_frame(datums, measured=False)
+    offs = list(drf_m.offset_u[1:]) + [0.0] * (2 - len(drf_m.offset_u[1:]))
+    if feature.kind == "cylinder":
+        cy = cylinder_surface(as_points(feature, 6, "a cylinder"), feature.params, feature.name).fit
+        ends = drf_m.to_local(cy.ends())
+        c_n = drf_n.to_local(np.asarray(feature.params["center"], float))[0]
+        a_n = unit(drf_n.direction(feature.params["axis"]))
+        dev = _point_line(ends, c_n, a_n)
+        dist = np.linalg.norm(dev, axis=1)
+        value = 2 * float(dist.max())
+        mid = dev.mean(axis=0)
+        height = float(np.max(np.abs(ends[:, 0])))
+        half = cy.length / 2
+        u_r = math.sqrt(cy.lateral_u ** 2 + (half * cy.tilt_u) ** 2 + (offs[0] ** 2 + offs[1] ** 2) / 2
+                        + (height * drf_m.tilt_u) ** 2)
+        methods = {"least_squares": value, "end_1": float(2 * dist[0]), "end_2": float(2 * dist[1]),
+                   "deviation": {"a": float(mid[0]), "b": float(mid[1]), "c": float(mid[2])},
+                   "length": cy.length}
+        return Measurement(value, expanded(2 * u_r, instrument), cy.n, methods)
+    if feature.kind == "plane":
+        s = plane_surface(as_points(feature, 3, "a plane"), feature.params.get("normal"), feature.name)
+        q = drf_m.to_local(s.filtered_points)
+        n_n = unit(drf_n.direction(feature.params["normal"]))
+        p_n = drf_n.to_local(np.asarray(feature.params["point"], float))[0]
+        dist = (q - p_n) @ n_n
+        value = 2 * float(np.abs(dist).max())
+        u = math.sqrt(zone_u(s.filter.local_sigma, s.filter.cells) ** 2 / 2 + mean_u(s.fit.sigma, s.fit.n) ** 2
+                      + (offs[0] ** 2 + offs[1] ** 2) / 2 + (s.fit.extent * drf_m.tilt_u) ** 2)
+        methods = {"robust_minimum_zone": value, "mean_deviation": float(np.mean(dist)),
+                   "max_deviation": float(dist[np.argmax(np.abs(dist))])}
+        return Measurement(value, expanded(2 * u, instrument), len(s.points), methods)
+    raise Degenerate(f"position of a {feature.kind} face ({feature.name}) is not supported yet")
+
+
+@guarded
+def coaxiality(feature: FacePoints, datum: FacePoints, instrument: float = INSTRUMENT_U) -> Measurement:
+    """Coaxiality / concentricity (mm, zone diameter) of a cylinder's axis relative to a datum cylinder's."""
+    if feature.kind != "cylinder" or datum.kind != "cylinder":
+        raise Degenerate(f"coaxiality needs two cylindrical faces ({feature.name}: {feature.kind}, "
+                         f"{datum.name}: {datum.kind})")
+    cf = cylinder_surface(as_points(feature, 6, "a cylinder"), feature.params, feature.name).fit
+    cd = cylinder_surface(as_points(datum, 6, "a cylinder"), datum.params, datum.name).fit
+    dist = np.linalg.norm(_point_line(cf.ends(), cd.center, cd.axis), axis=1)
+    value = 2 * float(dist.max())
+    far = float(np.max(np.abs((cf.ends() - cd.center) @ cd.axis)))
+    u_r = math.sqrt(cf.lateral_u ** 2 + (cf.length / 2 * cf.tilt_u) ** 2 + cd.lateral_u ** 2 + (far * cd.tilt_u) ** 2)
+    return Measurement(value, expanded(2 * u_r, instrument), cf.n + cd.n,
+                       {"least_squares": value, "end_1": float(2 * dist[0]), "end_2": float(2 * dist[1])})
+
+
+@guarded
+def runout(feature: FacePoints, datum: FacePoints, total: bool = False,
+           instrument: float = INSTRUMENT_U) -> Measurement:
+    """Circular (or total) radial runout (mm) of a cylindrical face about a datum cylinder's axis."""
+    if feature.kind != "cylinder" or datum.kind != "cylinder":
+        raise Degenerate(f"radial runout needs two cylindrical faces ({feature.name}: {feature.kind}, "
+                         f"{datum.name}: {datum.kind})")
+    sf = cylinder_surface(as_points(feature, 12, "runout"), feature.params, feature.name)
+    cd = cylinder_surface(as_points(datum, 6, "a cylinder"), datum.params, datum.name).fit
+    q = sf.filtered_points - cd.center
+    z = q @ cd.axis
+    rho = np.linalg.norm(q - np.outer(z, cd.axis), axis=1)
+    total_runout = float(np.ptp(rho))
+    thick = max(2 * sf.filter.bandwidth, np.ptp(z) / 200, 1e-6)
+    n_sec = int(min(MAX_SECTIONS, max(1, np.floor(np.ptp(z) / thick))))
+    centres = np.linspace(z.min() + thick / 2, z.max() - thick / 2, n_sec) if n_sec > 1 else [float(np.mean(z))]
+    circ = [float(np.ptp(rho[np.abs(z - c) <= thick / 2])) for c in centres if np.sum(np.abs(z - c) <= thick / 2) >= 12]
+    circular = max(circ) if circ else total_runout
+    value = total_runout if total else circular
+    far = float(np.max(np.abs(z)))
+    u = math.sqrt(zone_u(sf.filter.local_sigma, sf.filter.cells) ** 2 + 2 * cd.lateral_u ** 2
+                  + 2 * (far * cd.tilt_u) ** 2)
+    return Measurement(value, expanded(u, instrument), len(sf.points),
+                       {"circular": circular, "total": total_runout, "sections": len(circ)})
+
+
+def _identity_frame() -> DatumFrame:
+    return DatumFrame(np.eye(3), np.zeros(3), ())
+
+
+@guarded
+def profile(feature: FacePoints, datums: list, instrument: float = INSTRUMENT_U) -> Measurement:
+    """Surface profile (mm, zone width) of a planar or cylindrical face relative to planar datums (or to the
+    CAD frame when there are none)."""
+    if datums:
+        drf_m, drf_n = datum_frame(datums, measured=True), datum_frame(datums, measured=False)
+        offs = list(drf_m.offset_u) + [0.0] * (3 - len(drf_m.offset_u))
+    else:
+        drf_m = drf_n = _identity_frame()
+        offs = [0.0, 0.0, 0.0]
+    if feature.kind == "plane":
+        s = plane_surface(as_points(feature, 3, "a plane"), feature.params.get("normal"), feature.name)
+        filt, n_used, fit_u = s.filter, len(s.points), mean_u(s.fit.sigma, s.fit.n)
+        q = drf_m.to_local(s.filtered_points)
+        n_n = unit(drf_n.direction(feature.params["normal"]))
+        dev = (q - drf_n.to_local(np.asarray(feature.params["point"], float))[0]) @ n_n
+        lever = s.fit.extent
+    elif feature.kind == "cylinder":
+        s = cylinder_surface(as_points(feature, 6, "a cylinder"), feature.params, feature.name)
+        filt, n_used, fit_u = s.filter, len(s.points), s.fit.lateral_u
+        q = drf_m.to_local(s.filtered_points)
+        c_n = drf_n.to_local(np.asarray(feature.params["center"], float))[0]
+        a_n = unit(drf_n.direction(feature.params["axis"]))
+        dev = np.linalg.norm(_point_line(q, c_n, a_n), axis=1) - float(feature.params["radius"])
+        lever = s.fit.length
+    else:
+        raise Degenerate(f"surface profile of a {feature.kind} face ({feature.name}) is not supported yet")
+    value = 2 * float(np.abs(dev).max())
+    u = math.sqrt(zone_u(filt.local_sigma, filt.cells) ** 2 / 2 + fit_u ** 2 + sum(o * o for o in offs) / 3
+                  + (lever * drf_m.tilt_u) ** 2)
+    methods = {"robust_minimum_zone": value, "mean_deviation": float(np.mean(dev)),
+               "max_deviation": float(dev[np.argmax(np.abs(dev))]), "range": float(np.ptp(dev))}
+    return Measurement(value, expanded(2 * u, instrument), n_used, methods)
