@@ -156,6 +156,61 @@ def candidate_rotations(scan_irs: np.ndarray, scan_dirs: np.ndarray, nom_dirs: n
     return unique
 
 
+def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a onto unit vector b."""
+    v, c = np.cross(a, b), float(a @ b)
+    if np.linalg.norm(v) < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        return 2 * np.outer(e1, e1) - np.eye(3)
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1 + c)
+
+
+def _about(axis: np.ndarray, theta: float) -> np.ndarray:
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(theta) * k + (1 - np.cos(theta)) * k @ k
+
+
+def axisymmetric_rotations(scan_feats: list, nom_feats: list, scan_axis: np.ndarray, nom_axis: np.ndarray,
+                           tol: float) -> list:
+    """Rotations for parts with a single dominant direction (flanges, bushes): the axis is mapped both ways
+    and the turn about it is taken from pairs of off-axis cylinders of equal radius (bolt holes)."""
+    def main_cylinder(feats, axis):
+        cyl = [f for f in feats if f.kind == "cylinder" and abs(float(f.direction @ axis)) > 0.999]
+        return max(cyl, key=lambda f: f.weight, default=None)
+
+    ms, mn = main_cylinder(scan_feats, scan_axis), main_cylinder(nom_feats, nom_axis)
+    out = []
+    for sign in (1.0, -1.0):
+        R0 = _rotation_onto(scan_axis, sign * nom_axis)
+        out.append(R0)
+        if ms is None or mn is None:
+            continue
+        e1 = np.cross(nom_axis, [1.0, 0, 0] if abs(nom_axis[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(nom_axis, e1)
+
+        def polar(p, centre):
+            d = p - centre
+            d = d - (d @ nom_axis) * nom_axis
+            return np.hypot(d @ e1, d @ e2), np.arctan2(d @ e2, d @ e1)
+
+        scan_off = [f for f in scan_feats if f.kind == "cylinder" and f is not ms]
+        nom_off = [f for f in nom_feats if f.kind == "cylinder" and f is not mn]
+        for fs in scan_off:
+            rs, phi = polar(R0 @ fs.point, R0 @ ms.point)
+            if rs < tol:
+                continue
+            for fn in nom_off:
+                rn, psi = polar(fn.point, mn.point)
+                if abs(rs - rn) <= tol and abs(fs.radius - fn.radius) <= max(tol, 0.05 * fn.radius):
+                    out.append(_about(nom_axis, psi - phi) @ R0)
+    return out
+
+
 def _same_orientation(a: _Feature, b: _Feature, cos_tol: float) -> bool:
     return a.kind == b.kind and abs(float(a.direction @ b.direction)) >= cos_tol
 
@@ -256,6 +311,11 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
     if frame is None:
         frame = np.eye(3)
     rotations = candidate_rotations(np.asarray(segmentation.irs), scan_dirs, nom_dirs)
+    if frame_from_directions(nom_dirs) is None and len(nom_dirs) and len(scan_dirs):
+        rotations += axisymmetric_rotations(scan_feats, nom_feats, scan_dirs[0], nom_dirs[0], tol)
+        e1 = np.cross(nom_dirs[0], [1.0, 0, 0] if abs(nom_dirs[0][0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        frame = np.vstack([nom_dirs[0], e1, np.cross(nom_dirs[0], e1)])
     scored = []
     for R in rotations:
         t = _vote_translation(R, scan_feats, nom_feats, frame, tol, cos_tol)
