@@ -1,0 +1,183 @@
+"""The scripting API of the workbench (the GUI commands, the batch macro and acceptance checks call exactly this).
+
+``inspect(doc, nominal_obj, scan_path, plan=None)`` runs the whole chain on a part of the document and writes the
+results back (one transaction); ``export_drawing(doc, pdf_path, svg_path=None)`` writes the annotated drawing
+(needs the GUI). The plan is resolved as: a protocol CSV/XLSX or plan.json path → that file; ``None`` → the
+document's inspection plan group, else the PMI of the STEP the part was loaded from (``load_part`` records it).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import FreeCAD
+
+from freecad_voxinspect.errors import InputError, VoxInspectError
+from freecad_voxinspect.freecad import document, drawing, importer
+from freecad_voxinspect.progress import ProgressFn, null_progress, scaled
+
+SOURCE_PROP = "VoxInspectSource"
+
+
+def load_part(doc, path, name: str | None = None):
+    """Add the solid of a STEP/FCStd/BREP/IGES file as a ``Part::Feature``, remembering the file (for its PMI)."""
+    from freecad_voxinspect.freecad.shapes import load_shape
+
+    path = Path(path)
+    shape = load_shape(path)
+    doc.openTransaction(f"VoxInspect: load {path.name}")
+    try:
+        obj = doc.addObject("Part::Feature", name or "Part")
+        obj.Label = path.stem
+        obj.Shape = shape
+        obj.addProperty("App::PropertyString", SOURCE_PROP, "VoxInspect", "CAD file the part was loaded from (PMI)")
+        setattr(obj, SOURCE_PROP, str(path.resolve()))
+        doc.recompute()
+        doc.commitTransaction()
+    except Exception:
+        doc.abortTransaction()
+        raise
+    return obj
+
+
+def source_file(nominal_obj) -> str:
+    """The CAD file a part came from ('' if unknown)."""
+    for prop in (SOURCE_PROP, "SourceFile"):
+        value = getattr(nominal_obj, prop, "")
+        if value:
+            return str(value)
+    return ""
+
+
+def _face_count(nominal_obj) -> int:
+    return len(nominal_obj.Shape.Faces)
+
+
+def _plan_from_file(path: Path, nominal_obj):
+    from freecad_voxinspect import plan as planmod
+    from freecad_voxinspect.plan.model import Plan, validate_against_faces
+
+    if not path.exists():
+        raise InputError("plan file not found", path=path)
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        plan = Plan.read(path)
+    elif suffix in (".csv", ".xlsx"):
+        plan = planmod.read_protocol(path, [f"Face{i}" for i in range(1, _face_count(nominal_obj) + 1)])
+    elif suffix in (".step", ".stp"):
+        plan = planmod.read_ap242(path)
+    else:
+        raise InputError(f"unsupported plan file '{path.suffix}' (use protocol .csv/.xlsx, plan.json or an AP242 "
+                         "STEP)", path=path)
+    return validate_against_faces(plan, _face_count(nominal_obj), path=path)
+
+
+def _document_plan(doc, nominal_obj):
+    try:
+        from freecad_voxinspect.freecad import plan_objects
+    except ImportError:
+        return None
+    owner = plan_objects.nominal_object(doc)
+    if owner is not None and owner != nominal_obj:
+        return None  # the plan belongs to another part of the document
+    plan = plan_objects.read_plan(doc)
+    if plan is None or not plan.characteristics:
+        return None
+    return plan
+
+
+def resolve_plan(doc, nominal_obj, plan=None):
+    """The :class:`~freecad_voxinspect.plan.model.Plan` to inspect with (see the module doc for the order)."""
+    if plan is not None and hasattr(plan, "characteristics"):
+        return plan
+    if plan is not None:
+        return _plan_from_file(Path(plan), nominal_obj)
+    found = _document_plan(doc, nominal_obj)
+    if found is not None:
+        return found
+    src = source_file(nominal_obj)
+    if src and Path(src).suffix.lower() in (".step", ".stp"):
+        return _plan_from_file(Path(src), nominal_obj)
+    raise VoxInspectError(f"no inspection plan for {nominal_obj.Label}: the document has no inspection plan group "
+                          "and the part was not loaded from an AP242 STEP; give a protocol CSV/XLSX or plan.json")
+
+
+def _scan_input(scan) -> tuple:
+    """(points (N,3) mm, scan label) from a file path or a scan imported into the document."""
+    if hasattr(scan, "TypeId"):
+        if not importer.is_scan(scan) and not hasattr(scan, "Points"):
+            raise InputError(f"{scan.Label} is not a scan (import one with VoxInspect → Import scan)")
+        return importer.scan_points(scan), getattr(scan, "SourceFile", "") or scan.Label
+    from freecad_voxinspect.cloud import read_cloud
+
+    return read_cloud(Path(scan)), str(scan)
+
+
+def _run(nominal_obj, scan, plan, seed: int, progress: ProgressFn) -> tuple:
+    from freecad_voxinspect.freecad.preferences import settings
+    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.inspect import inspect as core_inspect
+
+    progress(0.0, "reading the scan")
+    points, label = _scan_input(scan)
+    progress(0.05, "nominal model")
+    nominal = nominal_from_shape(nominal_obj.Shape, nominal_obj.Label)
+    prefs = settings()
+    segment_options = {"voxels": prefs["voxels"], "l2": prefs["l2"], "bins": prefs["bins"]}
+    results = core_inspect(nominal, points, plan, seed=seed, instrument=prefs["instrument_u"], scan_name=str(label),
+                           part_name=nominal_obj.Label, segment_options=segment_options,
+                           progress=scaled(progress, 0.1, 0.95))
+    results["scan"] = label
+    results.setdefault("part", nominal_obj.Label)
+    return results, points, nominal
+
+
+def run_inspection(nominal_obj, scan, plan, *, seed: int = 0, progress: ProgressFn = null_progress) -> dict:
+    """The results dict (inspect format) for a part object, a scan (path or scan object) and a resolved plan."""
+    return _run(nominal_obj, scan, plan, seed, progress)[0]
+
+
+def deviations(nominal, points, results: dict) -> tuple | None:
+    """(scan points in CAD coordinates, signed deviation per point) from the results' alignment, or None."""
+    from freecad_voxinspect.freecad.deviation import signed_deviations, to_cad
+    from freecad_voxinspect.inspect import check_units
+
+    matrix = (results.get("alignment") or {}).get("matrix")
+    if matrix is None:
+        return None
+    mm, _ = check_units(points, nominal)
+    cad = to_cad(mm, matrix)
+    return cad, signed_deviations(nominal, cad)
+
+
+def inspect(doc, nominal_obj, scan_path, plan=None, *, name: str | None = None, seed: int = 0,
+            deviation: bool = True, progress: ProgressFn = null_progress) -> list:
+    """Inspect ``nominal_obj`` against the scan and write everything into ``doc``; returns the result objects.
+
+    ``scan_path``: a cloud file (or a scan object imported by the workbench); ``plan``: protocol CSV/XLSX path,
+    plan.json path, a Plan, or None (document plan, else the STEP's PMI); ``name``: the result group (default: the
+    scan's file stem, e.g. the cavity); ``deviation``: also add the scan coloured by deviation."""
+    if doc is None or nominal_obj is None or nominal_obj.Document != doc:
+        raise VoxInspectError("inspect: give the document and a part object of that document")
+    if not hasattr(nominal_obj, "Shape") or nominal_obj.Shape.isNull():
+        raise VoxInspectError(f"{nominal_obj.Label} has no shape to inspect")
+    resolved = resolve_plan(doc, nominal_obj, plan)
+    results, points, nominal = _run(nominal_obj, scan_path, resolved, seed, scaled(progress, 0.0, 0.9))
+    progress(0.9, "deviation map")
+    dev = deviations(nominal, points, results) if deviation else None
+    default = scan_path.Label if hasattr(scan_path, "TypeId") else Path(str(scan_path)).stem
+    progress(0.95, "writing the results")
+    objs = document.write_results(doc, nominal_obj, results, name=name or default, deviation=dev)
+    progress(1.0, "results written")
+    return objs
+
+
+def export_drawing(doc, pdf_path, svg_path=None, *, group=None):
+    """Build the annotated TechDraw page of the newest (or the given) result group and export it to PDF (and SVG).
+    Needs the GUI: headless it raises :class:`VoxInspectError`. Returns the page."""
+    if not FreeCAD.GuiUp:
+        raise VoxInspectError(drawing.GUI_NEEDED)
+    page = drawing.build_page(doc, group)
+    drawing.export_page(page, os.fspath(pdf_path), None if svg_path is None else os.fspath(svg_path))
+    return page

@@ -1,0 +1,203 @@
+"""Inspect: part, scan and plan in; Run aligns, matches, measures and decides (progress, Cancel) and writes the
+results back (``api.inspect``); the results panel is a sortable table (id, characteristic, nominal, limits,
+value, U, verdict, method values) whose rows select and zoom to their faces."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from PySide import QtCore, QtGui
+
+from freecad_voxinspect.freecad import document, panels, preferences, viewproviders
+
+FIXED = ("id", "characteristic", "nominal", "lower limit", "upper limit", "value", "U", "verdict")
+PLAN_AUTO = "document plan / STEP PMI"
+PLAN_FILE = "file…"
+
+
+class _Num(QtGui.QTableWidgetItem):
+    """A cell that sorts by number (NaN/blank last)."""
+
+    def __init__(self, value: float, text: str):
+        super().__init__(text)
+        self.value = value
+
+    def __lt__(self, other):
+        b = getattr(other, "value", math.nan)
+        a_ok, b_ok = math.isfinite(self.value), math.isfinite(b)
+        if a_ok and b_ok:
+            return self.value < b
+        table = self.tableWidget()
+        descending = table is not None and table.horizontalHeader().sortIndicatorOrder() == QtCore.Qt.DescendingOrder
+        return (not a_ok and b_ok) if descending else (a_ok and not b_ok)  # blanks last either way
+
+
+def method_columns(objs: list) -> list:
+    """Union of the numeric method values of result objects, in first-seen order."""
+    cols = []
+    for obj in objs:
+        for key in document.flatten_methods(json.loads(obj.Methods or "{}")):
+            if key not in cols:
+                cols.append(key)
+    return cols
+
+
+def _fmt(x: float, digits: int = 4) -> str:
+    return "" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+class ResultsTable(QtGui.QTableWidget):
+    """The sortable results table of one result group; clicking a row selects and zooms to its faces."""
+
+    def __init__(self, parent=None):
+        super().__init__(0, len(FIXED), parent)
+        self.setSelectionBehavior(QtGui.QAbstractItemView.SelectRows)
+        self.setEditTriggers(QtGui.QAbstractItemView.NoEditTriggers)
+        self.setSortingEnabled(True)
+        self.itemSelectionChanged.connect(self._on_select)
+        self.doc = None
+        self.selected_faces = 0
+
+    def show_group(self, group) -> None:
+        self.setSortingEnabled(False)
+        self.doc = group.Document
+        objs = document.results_of(group)
+        methods = method_columns(objs)
+        headers = list(FIXED) + methods
+        self.setColumnCount(len(headers))
+        self.setHorizontalHeaderLabels(headers)
+        self.setRowCount(len(objs))
+        colors = preferences.verdict_colors()
+        for r, obj in enumerate(objs):
+            flat = document.flatten_methods(json.loads(obj.Methods or "{}"))
+            cells = [QtGui.QTableWidgetItem(obj.CharacteristicId), QtGui.QTableWidgetItem(obj.Characteristic),
+                     _Num(obj.Nominal, _fmt(obj.Nominal)), _Num(obj.LowerLimit, _fmt(obj.LowerLimit)),
+                     _Num(obj.UpperLimit, _fmt(obj.UpperLimit)), _Num(obj.Value, _fmt(obj.Value)),
+                     _Num(obj.Uncertainty, _fmt(obj.Uncertainty)), QtGui.QTableWidgetItem(obj.Verdict)]
+            cells += [_Num(flat.get(m, math.nan), _fmt(flat.get(m, math.nan))) for m in methods]
+            cells[0].setData(QtCore.Qt.UserRole, obj.Name)
+            r_, g_, b_ = (int(c * 255) for c in colors.get(obj.Verdict, colors["not measured"]))
+            cells[7].setBackground(QtGui.QBrush(QtGui.QColor(r_, g_, b_)))
+            cells[7].setForeground(QtGui.QBrush(QtGui.QColor(255, 255, 255)))
+            if obj.Reason:
+                cells[7].setToolTip(obj.Reason)
+            for c, item in enumerate(cells):
+                self.setItem(r, c, item)
+        self.horizontalHeader().setSortIndicator(-1, QtCore.Qt.AscendingOrder)  # plan order until a header click
+        self.setSortingEnabled(True)
+        self.resizeColumnsToContents()
+
+    def result_at(self, row: int):
+        item = self.item(row, 0)
+        return self.doc.getObject(item.data(QtCore.Qt.UserRole)) if (item and self.doc) else None
+
+    def _on_select(self):
+        rows = sorted({i.row() for i in self.selectedItems()})
+        if rows:
+            obj = self.result_at(rows[0])
+            if obj is not None:
+                self.selected_faces = viewproviders.select_and_zoom(obj)
+
+
+class InspectPanel:
+    """Task panel: part, scan, plan; Run; results table."""
+
+    def __init__(self):
+        self.doc = panels.active_document(create=True)
+        self.form = QtGui.QWidget()
+        self.form.setWindowTitle("Inspect")
+        layout = QtGui.QVBoxLayout(self.form)
+        fl = QtGui.QFormLayout()
+        self.part = QtGui.QComboBox()
+        panels.fill_combo(self.part, panels.part_objects(self.doc), panels.selected_part())
+        fl.addRow("Part", self.part)
+        self.scan = QtGui.QComboBox()
+        panels.fill_combo(self.scan, panels.scan_objects(self.doc))
+        self.scan.addItem(PLAN_FILE, None)
+        fl.addRow("Scan", self.scan)
+        self.scan_path = QtGui.QLineEdit()
+        fl.addRow("Scan file", self._with_browse(self.scan_path, "Scan", "Scans (*.ply *.pcd *.xyz *.asc *.pts *.e57)"))
+        self.plan = QtGui.QComboBox()
+        self.plan.addItems([PLAN_AUTO, PLAN_FILE])
+        fl.addRow("Plan", self.plan)
+        self.plan_path = QtGui.QLineEdit()
+        fl.addRow("Plan file", self._with_browse(self.plan_path, "Plan", "Plans (*.csv *.xlsx *.json *.step *.stp)"))
+        layout.addLayout(fl)
+        self.run_button = QtGui.QPushButton("Run inspection")
+        self.run_button.clicked.connect(self.run)
+        layout.addWidget(self.run_button)
+        self.progress = panels.ProgressBox()
+        layout.addWidget(self.progress)
+        self.groups = QtGui.QComboBox()
+        self.groups.currentIndexChanged.connect(self._show_selected_group)
+        layout.addWidget(self.groups)
+        self.table = ResultsTable()
+        layout.addWidget(self.table)
+        self.summary = QtGui.QLabel("")
+        layout.addWidget(self.summary)
+        self.results = None
+        self._fill_groups()
+
+    def _with_browse(self, edit, caption, filters):
+        w = QtGui.QWidget()
+        row = QtGui.QHBoxLayout(w)
+        row.setContentsMargins(0, 0, 0, 0)
+        row.addWidget(edit)
+        b = QtGui.QPushButton("…")
+        b.clicked.connect(lambda: panels.browse(self.form, edit, caption, filters))
+        row.addWidget(b)
+        return w
+
+    def _fill_groups(self, current=None) -> None:
+        groups = document.result_groups(self.doc)
+        self.groups.blockSignals(True)
+        panels.fill_combo(self.groups, groups, current or (groups[-1] if groups else None))
+        self.groups.blockSignals(False)
+        self._show_selected_group()
+
+    def _show_selected_group(self, *_):
+        group = panels.combo_object(self.groups, self.doc)
+        if group is not None:
+            self.table.show_group(group)
+            document.apply_face_colors(group)
+            self.summary.setText(", ".join(f"{group.Summary.get(v, '0')} {v}" for v in document.VERDICTS))
+
+    def scan_input(self):
+        obj = panels.combo_object(self.scan, self.doc)
+        return obj if obj is not None else self.scan_path.text().strip()
+
+    def plan_input(self):
+        return None if self.plan.currentText() == PLAN_AUTO else (self.plan_path.text().strip() or None)
+
+    def run(self):
+        """Inspect with the panel's inputs; returns the result objects (None on error/cancel)."""
+        from freecad_voxinspect.freecad import api
+
+        part = panels.combo_object(self.part, self.doc)
+        scan, plan = self.scan_input(), self.plan_input()
+
+        def work(progress):
+            if part is None:
+                from freecad_voxinspect.errors import InputError
+
+                raise InputError("no part to inspect in the document")
+            return api.inspect(self.doc, part, scan, plan, progress=progress)
+
+        objs = self.progress.run(work, "Inspect")
+        if objs:
+            self.results = objs
+            group = objs[0].getParentGroup() if hasattr(objs[0], "getParentGroup") else None
+            self._fill_groups(group)
+        return objs
+
+    def accept(self):
+        panels.close_panel()
+        return True
+
+    def reject(self):
+        panels.close_panel()
+        return True
+
+    def getStandardButtons(self):  # noqa: N802 (FreeCAD's name)
+        return panels.enum_int(QtGui.QDialogButtonBox.Close)

@@ -1,0 +1,464 @@
+"""Run inside the real FreeCAD GUI (``xvfb-run freecad gui_flow.py``) by tests/gui/test_workbench_gui.py.
+
+Reads the job (JSON, path in $VOXINSPECT_GUI_JOB), goes through the workbench's whole flow, and writes what it
+saw to job["result"] after every step (so a crash still leaves evidence); pytest asserts on that file.
+"""
+
+import importlib.util
+import json
+import os
+import sys
+import time
+import traceback
+
+from PySide import QtCore
+
+JOB = json.load(open(os.environ["VOXINSPECT_GUI_JOB"]))
+OUT = {"steps": [], "errors": {}}
+
+
+def save():
+    with open(JOB["result"], "w") as fh:
+        json.dump(OUT, fh, indent=1, default=str)
+
+
+def step(fn):
+    def run():
+        t0 = time.time()
+        try:
+            fn()
+            OUT["steps"].append(fn.__name__)
+        except Exception:  # noqa: BLE001 (reported to pytest)
+            OUT["errors"][fn.__name__] = traceback.format_exc()
+        OUT.setdefault("times", {})[fn.__name__] = round(time.time() - t0, 2)
+        save()
+    run.__name__ = fn.__name__
+    return run
+
+
+def _cases():
+    spec = importlib.util.spec_from_file_location("vx_cases", os.path.join(os.path.dirname(JOB["script"]), "cases.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+S = {}  # state shared by the steps
+
+
+def pixel(img, x, y, r=3):
+    """Mean RGB of a (2r+1)² patch of a QImage."""
+    from PySide import QtGui
+
+    acc, n = [0, 0, 0], 0
+    for dx in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            c = QtGui.QColor(img.pixel(int(x + dx), int(y + dy)))
+            acc[0] += c.red()
+            acc[1] += c.green()
+            acc[2] += c.blue()
+            n += 1
+    return [v / n for v in acc]
+
+
+@step
+def workbench():
+    import FreeCAD as App
+    import FreeCADGui as Gui
+
+    OUT["sys_path_has_repo"] = any(os.path.realpath(p) == JOB["repo"] for p in sys.path)
+    OUT["workbenches"] = sorted(Gui.listWorkbenches())
+    Gui.activateWorkbench("VoxInspectWorkbench")
+    OUT["active_workbench"] = Gui.activeWorkbench().name() if hasattr(Gui.activeWorkbench(), "name") else \
+        type(Gui.activeWorkbench()).__name__
+    OUT["commands"] = sorted(c for c in Gui.listCommands() if c.startswith("VoxInspect_"))
+    OUT["import_types"] = {ext: App.getImportType(ext) for ext in ("ply", "e57", "xyz", "pcd")}
+    from freecad_voxinspect.freecad import panels
+
+    panels.QUIET = True
+    toolbar = Gui.getMainWindow().findChild(__import__("PySide").QtGui.QToolBar, "VoxInspect")
+    OUT["toolbar_actions"] = [a.text() for a in toolbar.actions()] if toolbar else []
+
+
+@step
+def synthetic_results():
+    """The pin plate with a results dict of every verdict, written through the document write-back."""
+    import FreeCAD as App
+    import FreeCADGui as Gui
+
+    cases = _cases()
+    from freecad_voxinspect.freecad import document
+
+    doc = App.newDocument("PinPlate")
+    doc.UndoMode = 1
+    plate = doc.addObject("Part::Feature", "Plate")
+    plate.Shape = cases.pin_plate()
+    doc.recompute()
+    S["doc"], S["plate"] = doc, plate
+    before_colors = list(plate.ViewObject.DiffuseColor)
+    objs = document.write_results(doc, plate, cases.synthetic_results(plate.Shape))
+    faces = cases.plate_faces(plate.Shape)
+    dc = plate.ViewObject.DiffuseColor
+    OUT["plate"] = {
+        "verdicts": [o.Verdict for o in objs],
+        "face_colors": {k: list(dc[int(f[4:]) - 1][:3]) for k, f in faces.items()},
+        "n_colors": len(dc), "n_faces": len(plate.Shape.Faces),
+        "before_uniform": len(set(map(tuple, before_colors))) == 1,
+        "result_icons": [o.ViewObject.Proxy.getIcon() for o in objs],
+        "annotation_colors": [list(o.Annotation.ViewObject.TextColor[:3]) for o in objs],
+        "annotation_texts": [o.Annotation.LabelText[0] for o in objs],
+        "undo_count": doc.UndoCount,
+    }
+
+
+@step
+def results_panel():
+    import FreeCADGui as Gui
+    from PySide import QtGui
+
+    Gui.runCommand("VoxInspect_Inspect")
+    QtGui.QApplication.processEvents()
+    from freecad_voxinspect.freecad.panels.inspect import InspectPanel
+
+    dialog = Gui.Control.activeDialog()
+    panel = S["inspect_panel"] = _find_panel(InspectPanel)
+    table = panel.table
+    headers = [table.horizontalHeaderItem(c).text() for c in range(table.columnCount())]
+    ids = [table.item(r, 0).text() for r in range(table.rowCount())]
+    table.sortItems(headers.index("value"), QtCore.Qt.DescendingOrder)
+    sorted_ids = [table.item(r, 0).text() for r in range(table.rowCount())]
+    row = sorted_ids.index("D1")
+    table.selectRow(row)
+    QtGui.QApplication.processEvents()
+    sel = Gui.Selection.getSelectionEx()
+    OUT["panel"] = {"dialog": bool(dialog), "headers": headers, "ids": ids, "sorted_by_value": sorted_ids,
+                    "selected": [s for x in sel for s in x.SubElementNames], "selected_faces": table.selected_faces}
+    Gui.Selection.clearSelection()
+    Gui.Control.closeDialog()
+
+
+def _find_panel(cls):
+    from freecad_voxinspect.freecad import commands
+
+    assert isinstance(commands.last_panel, cls), commands.last_panel
+    return commands.last_panel
+
+
+@step
+def screenshot():
+    import FreeCAD as App
+    import FreeCADGui as Gui
+    from PySide import QtGui
+
+    cases = _cases()
+    view = Gui.ActiveDocument.ActiveView
+    Gui.ActiveDocument.activeView().viewIsometric()
+    for note in S["doc"].Objects:
+        if note.TypeId == "App::Annotation":
+            note.ViewObject.Visibility = False  # pixel check on the bare faces; annotations shown in shot 2
+    Gui.SendMsgToActiveView("ViewFit")
+    QtGui.QApplication.processEvents()
+    w, h = view.getSize()
+    path = os.path.join(JOB["artifacts"], "plate_faces.png")
+    view.saveImage(path, w, h, "White")
+    img = QtGui.QImage(path)
+    d = view.getViewDirection()  # camera → scene
+    side = App.Vector(-d.x, -d.y, 0)
+    side.normalize()
+    probes = {}
+    for key, point in (("pin", App.Vector(8, 10, 7) + side * 2.0), ("top", App.Vector(26, 3, 4)),
+                       ("hole", App.Vector(22, 10, 2.0) - side * 3.0)):
+        x, y = view.getPointOnScreen(point)
+        probes[key] = {"xy": [x, h - y], "rgb": pixel(img, x, h - y)}  # getPointOnScreen: y up
+    OUT["screenshot"] = {"path": path, "size": [w, h], "probes": probes}
+    for note in S["doc"].Objects:
+        if note.TypeId == "App::Annotation":
+            note.ViewObject.Visibility = True
+    Gui.SendMsgToActiveView("ViewFit")
+    QtGui.QApplication.processEvents()
+    view.saveImage(os.path.join(JOB["artifacts"], "plate_annotated.png"), 1024, 768, "White")
+
+
+@step
+def drawing():
+    from freecad_voxinspect.freecad import api
+
+    pdf = os.path.join(JOB["artifacts"], "plate_drawing.pdf")
+    svg = os.path.join(JOB["artifacts"], "plate_drawing.svg")
+    page = api.export_drawing(S["doc"], pdf, svg)
+    balloons = sorted((v for v in page.Views if v.TypeId == "TechDraw::DrawViewBalloon"),
+                      key=lambda b: ["T ", "D1", "H1", "F1", "P1"].index(b.Text[:2]))
+    OUT["drawing"] = {"pdf": pdf, "svg": svg, "pdf_size": os.path.getsize(pdf), "svg_size": os.path.getsize(svg),
+                      "balloons": [b.Text for b in balloons],
+                      "balloon_colors": [list(b.ViewObject.Color[:3]) for b in balloons],
+                      "views": sorted(v.Label for v in page.Views if v.TypeId == "TechDraw::DrawViewPart")}
+    pages = lambda: len([o for o in S["doc"].Objects if o.TypeId == "TechDraw::DrawPage"])  # noqa: E731
+    api.export_drawing(S["doc"], pdf)  # rebuilding replaces the page of the same results
+    OUT["drawing"]["pages_after_rebuild"] = pages()
+    S["doc"].undo()
+    S["doc"].undo()  # the drawing builds are their own transactions
+    OUT["drawing"]["pages_after_undo"] = pages()
+
+
+@step
+def undo():
+    from freecad_voxinspect.freecad import document
+
+    doc, plate = S["doc"], S["plate"]
+    n_before = len(doc.Objects)
+    doc.undo()
+    dc = plate.ViewObject.DiffuseColor
+    OUT["undo"] = {"objects_before": n_before, "objects_after": len(doc.Objects),
+                   "results_after": len([o for o in doc.Objects if document.is_result(o)]),
+                   "colors_after": len(set(map(tuple, dc)))}
+    doc.redo()
+    OUT["undo"]["results_after_redo"] = len([o for o in doc.Objects if document.is_result(o)])
+    OUT["undo"]["colors_after_redo"] = len(set(map(tuple, plate.ViewObject.DiffuseColor)))
+
+
+@step
+def headless_document():
+    """A document written headless gets its face colours and view providers when opened in the GUI."""
+    import FreeCAD as App
+    from PySide import QtGui
+
+    doc = App.openDocument(JOB["headless_fcstd"])
+    QtGui.QApplication.processEvents()
+    from freecad_voxinspect.freecad import document
+
+    (group,) = document.result_groups(doc)
+    nominal = group.Nominal
+    dc = [list(c[:3]) for c in nominal.ViewObject.DiffuseColor]
+    OUT["headless"] = {"colors_match": all(abs(a - b) < 1e-3 for c1, c2 in zip(dc, group.FaceColors)
+                                           for a, b in zip(c1, c2[:3])) and len(dc) == len(group.FaceColors),
+                       "n_colors": len(dc),
+                       "proxies": [type(o.ViewObject.Proxy).__name__ for o in document.results_of(group)]}
+    OUT["headless"]["group_proxy"] = type(group.ViewObject.Proxy).__name__
+    App.closeDocument(doc.Name)
+
+
+@step
+def import_scan():
+    import FreeCAD as App
+
+    from freecad_voxinspect.freecad import importer
+    from freecad_voxinspect.freecad.panels.import_scan import ImportScanPanel
+
+    doc = App.newDocument("Lever")
+    doc.UndoMode = 1
+    S["lever_doc"] = doc
+    panel = ImportScanPanel(JOB["scan_m"])
+    check = panel.preview()
+    OUT["units_m"] = {"units": check.units, "factor": check.factor, "message": check.message}
+    panel = ImportScanPanel(JOB["scan"])
+    panel.max_display.setValue(JOB["max_display"])
+    ok = panel.accept()
+    scan = panel.imported
+    S["scan_obj"] = scan
+    full = importer.scan_points(scan)
+    OUT["scan"] = {"ok": ok, "PointCount": scan.PointCount, "DisplayedPoints": scan.DisplayedPoints,
+                   "kernel_points": scan.Points.CountPoints, "full_points": len(full),
+                   "type": scan.TypeId, "units_detected": panel._detected.units}
+
+
+@step
+def lever_inspection():
+    """The real chain (align, measure, decide) on a virtual scan of the latching lever, D1 toleranced to reject."""
+    import FreeCAD as App
+    import FreeCADGui as Gui
+
+    from freecad_voxinspect.freecad import api, document, parts
+
+    doc = S["lever_doc"]
+    lever = doc.addObject("Part::Feature", "Lever")
+    lever.Shape = parts.build_part("latching_lever")[0]
+    doc.recompute()
+    S["lever"] = lever
+    if importlib.util.find_spec("freecad_voxinspect.inspect") is None:
+        OUT["lever"] = {"skipped": "freecad_voxinspect.inspect not there yet: synthetic results instead"}
+        return
+    Gui.Selection.clearSelection()
+    Gui.Selection.addSelection(lever)
+    Gui.runCommand("VoxInspect_Inspect")  # through the panel: scan = the imported scan object, plan = the file
+    from freecad_voxinspect.freecad.panels.inspect import PLAN_FILE, InspectPanel
+
+    panel = _find_panel(InspectPanel)
+    panel.plan.setCurrentIndex(panel.plan.findText(PLAN_FILE))
+    panel.plan_path.setText(JOB["plan"])
+    scan_choice = panel.scan_input()
+    objs = panel.run()
+    rows, progress_value = panel.table.rowCount(), panel.progress.bar.value()
+    Gui.Control.closeDialog()
+    dc = lever.ViewObject.DiffuseColor
+    OUT["lever"] = {"scan_input": getattr(scan_choice, "Label", scan_choice), "table_rows": rows,
+                    "progress": progress_value,
+                    "verdicts": {o.CharacteristicId: o.Verdict for o in objs},
+                    "values": {o.CharacteristicId: o.Value for o in objs},
+                    "face_colors": {o.CharacteristicId: [list(dc[int(f[4:]) - 1][:3]) for f in o.FeatureNames]
+                                    for o in objs}}
+    Gui.ActiveDocument.activeView().viewIsometric()
+    scan = S["scan_obj"]
+    scan.ViewObject.Visibility = False
+    Gui.SendMsgToActiveView("ViewFit")
+    Gui.ActiveDocument.ActiveView.saveImage(os.path.join(JOB["artifacts"], "lever_results.png"), 1024, 768, "White")
+    clouds = [o for o in doc.Objects if o.TypeId == "Points::Feature" and o.Label.startswith("Deviation cloud")]
+    OUT["lever"]["deviation"] = {"clouds": len(clouds), "mode": clouds[0].ViewObject.DisplayMode if clouds else "",
+                                 "limit": clouds[0].DeviationLimit if clouds else 0}
+    hidden = [o for o in doc.Objects if o.TypeId == "App::Annotation" and o.Label.endswith("note")] + [lever]
+    for o in hidden:
+        o.ViewObject.Visibility = False
+    Gui.SendMsgToActiveView("ViewFit")
+    Gui.ActiveDocument.ActiveView.saveImage(os.path.join(JOB["artifacts"], "lever_deviation.png"), 1024, 768, "White")
+    for o in hidden:
+        o.ViewObject.Visibility = True
+    api.export_drawing(doc, os.path.join(JOB["artifacts"], "lever_drawing.pdf"))
+
+
+@step
+def segment_panel():
+    import FreeCAD as App
+
+    from freecad_voxinspect.freecad.panels.segment import SegmentPanel
+
+    App.setActiveDocument(S["lever_doc"].Name)
+    panel = SegmentPanel()
+    t0 = time.time()
+    seg = panel.preview()
+    OUT["segment_preview_s"] = round(time.time() - t0, 2)
+    OUT["segment_timings"] = seg.timings
+    import FreeCADGui as Gui
+
+    for o in S["lever_doc"].Objects:
+        if o.ViewObject is not None:
+            o.ViewObject.Visibility = False
+    view = panel._preview.view
+    view.viewIsometric()
+    view.fitAll()
+    view.saveImage(os.path.join(JOB["artifacts"], "segment_preview.png"), 1024, 768, "White")
+    OUT["segment"] = {"clusters": len(seg.clusters), "preview_node": panel._preview.node is not None,
+                      "voxel_plot": not panel.voxel_plot.pixmap().isNull(),
+                      "variance_plot": not panel.variance_plot.pixmap().isNull()}
+    panel.accept()
+    OUT["segment"]["group_children"] = len(panel.group.Group)
+    OUT["segment"]["preview_removed"] = panel._preview.node is None
+
+
+@step
+def plan_panel():
+    if importlib.util.find_spec("freecad_voxinspect.freecad.plan_objects") is None:
+        OUT["plan"] = {"skipped": "plan_objects not there yet"}
+        return
+    import FreeCAD as App
+
+    from freecad_voxinspect.freecad.panels.plan import PlanPanel, suggest_nominal
+    from freecad_voxinspect.plan.model import Characteristic
+
+    App.setActiveDocument(S["lever_doc"].Name)
+    panel = PlanPanel()
+    n = panel.import_file(JOB["plan"])
+    pins = _cases().find_faces(S["lever"].Shape, "Cylinder", 1.0)
+    nominal = suggest_nominal(S["lever"].Shape, pins[:1], "diameter")
+    panel.add(Characteristic("D3", "diameter", (pins[0],), nominal, -0.01, 0.01))
+    rows = panel.table.rowCount()
+    panel.delete("D3")
+    OUT["plan"] = {"imported": n, "rows_after_add": rows, "rows_after_delete": panel.table.rowCount(),
+                   "suggested_pin": nominal}
+    import FreeCADGui as Gui
+
+    from freecad_voxinspect.freecad.panels.plan import CharacteristicDialog, selected_faces
+    from freecad_voxinspect.plan.model import CHARACTERISTICS
+
+    Gui.Selection.clearSelection()
+    Gui.Selection.addSelection(S["lever"], pins[1])
+    part, faces = selected_faces()
+    dialog = CharacteristicDialog(part, faces, ident="D9")
+    first = (dialog.kind.currentText(), dialog.nominal.value(), dialog.lower.text(), dialog.upper.text())
+    dialog.kind.setCurrentIndex(CHARACTERISTICS.index("radius"))
+    ch = dialog.characteristic()
+    dialog.kind.setCurrentIndex(CHARACTERISTICS.index("cylindricity"))
+    geo = dialog.characteristic()
+    OUT["plan"]["dialog"] = {"faces": faces, "first": first, "radius": [ch.characteristic, ch.nominal, ch.lower],
+                             "geometric": [geo.characteristic, geo.nominal, geo.lower, geo.upper]}
+    Gui.Selection.clearSelection()
+    panel.accept()
+
+
+@step
+def commands_and_preferences():
+    """Every command opens its panel; the preferences page round-trips its settings."""
+    import FreeCADGui as Gui
+    from PySide import QtGui
+
+    from freecad_voxinspect.freecad import preferences
+
+    App = __import__("FreeCAD")
+    App.setActiveDocument(S["lever_doc"].Name)
+    opened = {}
+    for name in ("VoxInspect_ImportScan", "VoxInspect_Plan", "VoxInspect_Segment", "VoxInspect_Inspect",
+                 "VoxInspect_Drawing"):
+        Gui.runCommand(name)
+        QtGui.QApplication.processEvents()
+        dialog = Gui.Control.activeDialog()
+        opened[name] = bool(dialog)
+        Gui.Control.closeDialog()
+        QtGui.QApplication.processEvents()
+    page = preferences.PreferencesPage()
+    page.voxels.setText("32x16x8")
+    page.instrument.setValue(5.0)
+    page._show("reject", (0.8, 0.0, 0.2))
+    page.saveSettings()
+    stored = preferences.settings()
+    color = preferences.verdict_colors()["reject"]
+    page2 = preferences.PreferencesPage()
+    OUT["commands_opened"] = opened
+    OUT["preferences"] = {"voxels": stored["voxels"], "instrument_u": stored["instrument_u"], "reject": list(color),
+                          "reloaded_voxels": page2.voxels.text()}
+    preferences.store_settings("auto", 0.01, 20, 0.0039)
+    preferences.set_verdict_color("reject", preferences.DEFAULT_COLORS["reject"])
+
+
+@step
+def cancel():
+    """Cancel in the middle of an inspection: nothing is written, the document is unchanged."""
+    from freecad_voxinspect.freecad import api, document
+    from freecad_voxinspect.freecad.panels import ProgressBox
+
+    doc, lever = S["lever_doc"], S["lever"]
+    before = sorted(o.Name for o in doc.Objects)
+    undo_before = doc.UndoCount
+    box = ProgressBox()
+    seen = []
+
+    def work(progress):
+        def spy(fraction, stage):
+            seen.append(fraction)
+            if fraction > 0.2:
+                box.cancel.click()  # the user presses Cancel
+            progress(fraction, stage)
+        return api.inspect(doc, lever, JOB["scan"], JOB["plan"], name="cancelled", progress=spy)
+
+    out = box.run(work)
+    OUT["cancel"] = {"returned": out is None, "stage": box.stage.text(), "max_fraction": max(seen),
+                     "unchanged": sorted(o.Name for o in doc.Objects) == before,
+                     "undo_unchanged": doc.UndoCount == undo_before,
+                     "groups": [g.ResultName for g in document.result_groups(doc)]}
+
+
+def main():
+    import FreeCAD as App
+    import FreeCADGui as Gui
+
+    try:
+        for fn in (workbench, synthetic_results, results_panel, screenshot, drawing, undo, headless_document,
+                   import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel):
+            fn()
+        OUT["done"] = True
+        save()
+    finally:
+        for name in list(App.listDocuments()):
+            App.closeDocument(name)
+        QtCore.QTimer.singleShot(0, Gui.getMainWindow().close)
+        QtCore.QTimer.singleShot(5000, lambda: os._exit(3))
+
+
+QtCore.QTimer.singleShot(0, main)

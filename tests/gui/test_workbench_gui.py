@@ -1,0 +1,253 @@
+"""The workbench in the real FreeCAD GUI under Xvfb: installed into a scratch HOME with
+``freecad_voxinspect.install --home``, driven by gui_flow.py through the whole flow; gui_flow writes what it saw
+to a JSON file and the images to tests/artifacts/gui/ (screenshots of the 3D view, drawing pages as PNG)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from freecad_voxinspect.freecad import import_freecad
+
+FreeCAD = import_freecad()
+import Part  # noqa: E402,F401
+
+from freecad_voxinspect.freecad import document, preferences  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+ARTIFACTS = REPO / "tests" / "artifacts" / "gui"
+
+_spec = importlib.util.spec_from_file_location("vx_cases", HERE / "cases.py")
+cases = importlib.util.module_from_spec(_spec)
+sys.modules["vx_cases"] = cases
+_spec.loader.exec_module(cases)
+
+
+def _headless_fcstd(path: Path) -> None:
+    doc = FreeCAD.newDocument("HeadlessResults")
+    plate = doc.addObject("Part::Feature", "Plate")
+    plate.Shape = cases.pin_plate()
+    doc.recompute()
+    document.write_results(doc, plate, cases.synthetic_results(plate.Shape, scan="cavity_7.ply"))
+    doc.saveAs(str(path))
+    FreeCAD.closeDocument(doc.Name)
+
+
+def _lever_inputs(tmp: Path) -> dict:
+    from freecad_voxinspect.cloud import write_cloud
+    from freecad_voxinspect.freecad.parts import build_part
+    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.virtualscan import virtual_scan
+
+    shape = build_part("latching_lever")[0]
+    scan = virtual_scan(nominal_from_shape(shape, "latching_lever"), spacing=0.2, sigma=0.004, seed=3)
+    write_cloud(tmp / "lever_cavity_1.ply", scan.points)
+    np.savetxt(tmp / "lever_metres.xyz", scan.points / 1000.0)
+    (tmp / "lever_plan.json").write_text(json.dumps(cases.lever_plan(shape)))
+    return {"scan": str(tmp / "lever_cavity_1.ply"), "scan_m": str(tmp / "lever_metres.xyz"),
+            "plan": str(tmp / "lever_plan.json"), "n_points": len(scan.points)}
+
+
+@pytest.fixture(scope="module")
+def gui(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("gui")
+    home = tmp / "home"
+    subprocess.run([sys.executable, "-m", "freecad_voxinspect.install", "--home", str(home)], check=True,
+                   cwd=REPO, capture_output=True)
+    if ARTIFACTS.exists():
+        shutil.rmtree(ARTIFACTS)
+    ARTIFACTS.mkdir(parents=True)
+    _headless_fcstd(tmp / "headless.FCStd")
+    lever = _lever_inputs(tmp)
+    job = {"result": str(tmp / "result.json"), "artifacts": str(ARTIFACTS), "repo": str(REPO),
+           "script": str(HERE / "gui_flow.py"), "headless_fcstd": str(tmp / "headless.FCStd"),
+           "max_display": lever["n_points"] // 3, **lever}
+    (tmp / "job.json").write_text(json.dumps(job))
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
+    env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_GUI_JOB=str(tmp / "job.json"))
+    proc = subprocess.run(["timeout", "180", "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
+                           str(HERE / "gui_flow.py")], env=env, cwd=tmp, capture_output=True, text=True, timeout=200)
+    (ARTIFACTS / "freecad_stdout.txt").write_text(proc.stdout + "\n--- stderr ---\n" + proc.stderr)
+    assert Path(job["result"]).exists(), f"the GUI script wrote nothing (rc {proc.returncode}): {proc.stderr[-2000:]}"
+    out = json.loads(Path(job["result"]).read_text())
+    for pdf in ARTIFACTS.glob("*.pdf"):
+        subprocess.run(["pdftoppm", "-png", "-r", "60", "-singlefile", str(pdf), str(pdf.with_suffix(""))],
+                       check=True, capture_output=True)
+    out["_rc"] = proc.returncode
+    return out
+
+
+def _no_error(out, step):
+    assert step not in out["errors"], out["errors"][step]
+    assert step in out["steps"]
+
+
+def _is_red(rgb):
+    r, g, b = rgb
+    return r > 120 and r > 2.0 * g and r > 2.0 * b
+
+
+def _is_green(rgb):
+    r, g, b = rgb
+    return g > 90 and g > 1.6 * r and g > 1.3 * b
+
+
+def test_gui_ran_to_the_end(gui):
+    assert gui.get("done"), gui["errors"]
+    assert gui["_rc"] == 0
+
+
+def test_workbench_installed_and_active(gui):
+    _no_error(gui, "workbench")
+    assert gui["sys_path_has_repo"]
+    assert "VoxInspectWorkbench" in gui["workbenches"]
+    assert {"VoxInspect_ImportScan", "VoxInspect_Plan", "VoxInspect_AddCharacteristic", "VoxInspect_Segment",
+            "VoxInspect_Inspect", "VoxInspect_Drawing", "VoxInspect_Preferences"} <= set(gui["commands"])
+    assert len(gui["toolbar_actions"]) >= 7
+    assert "freecad_voxinspect.freecad.importer" in gui["import_types"]["e57"]
+
+
+def test_face_colours_annotations_and_icons(gui):
+    _no_error(gui, "synthetic_results")
+    p = gui["plate"]
+    colors = preferences.verdict_colors()
+    assert p["before_uniform"] and p["n_colors"] == p["n_faces"]
+    for key, verdict in cases.EXPECTED_FACE_VERDICTS.items():
+        assert p["face_colors"][key] == pytest.approx(colors[verdict], abs=2e-3), key
+    assert p["verdicts"] == ["accept", "reject", "undecided", "accept", "not measured"]
+    assert p["annotation_colors"][1] == pytest.approx(colors["reject"], abs=2e-3)
+    assert p["annotation_texts"][1] == "D1 4.071 [3.97, 4.03] \u2717"
+    assert p["result_icons"][1].endswith("ResultReject.svg") and p["result_icons"][0].endswith("ResultAccept.svg")
+    assert p["undo_count"] == 1
+
+
+def test_results_table_sorts_and_selects_faces(gui):
+    _no_error(gui, "results_panel")
+    panel = gui["panel"]
+    assert panel["dialog"]
+    assert panel["headers"][:8] == ["id", "characteristic", "nominal", "lower limit", "upper limit", "value", "U",
+                                    "verdict"]
+    assert {"LeastSquares", "GaugeMin", "MinimumZone"} <= set(panel["headers"])
+    assert panel["ids"] == ["T", "D1", "H1", "F1", "P1"]
+    assert panel["sorted_by_value"][:3] == ["H1", "D1", "T"]  # value descending, not measured last
+    faces = cases.plate_faces(cases.pin_plate())
+    assert panel["selected"] == [faces["pin"]] and panel["selected_faces"] == 1
+
+
+def test_screenshot_red_pin_green_top(gui):
+    _no_error(gui, "screenshot")
+    shot = gui["screenshot"]
+    assert Path(shot["path"]).exists()
+    probes = shot["probes"]
+    assert _is_red(probes["pin"]["rgb"]), probes
+    assert _is_green(probes["top"]["rgb"]), probes
+    assert (ARTIFACTS / "plate_annotated.png").exists()
+
+
+def test_drawing_exported_with_coloured_balloons(gui):
+    _no_error(gui, "drawing")
+    d = gui["drawing"]
+    assert d["pdf_size"] > 10_000 and d["svg_size"] > 10_000
+    assert d["views"] == sorted(["Front (cavity_1)", "Right (cavity_1)", "Top (cavity_1)", "Isometric (cavity_1)"])
+    assert d["balloons"][1] == "D1 4.071 [3.97, 4.03] \u2717"
+    colors = preferences.verdict_colors()
+    assert d["balloon_colors"][1] == pytest.approx(colors["reject"], abs=2e-3)
+    assert d["balloon_colors"][0] == pytest.approx(colors["accept"], abs=2e-3)
+    assert d["pages_after_rebuild"] == 1 and d["pages_after_undo"] == 0
+    import matplotlib.image  # the page as PNG: red (rejected) and green (accepted) ink present
+
+    img = matplotlib.image.imread(str(ARTIFACTS / "plate_drawing.png"))[..., :3] * 255.0
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    reds = int(np.count_nonzero((r > 120) & (r > 2.0 * g) & (r > 2.0 * b)))
+    greens = int(np.count_nonzero((g > 90) & (g > 1.6 * r) & (g > 1.3 * b)))
+    assert reds > 20 and greens > 20, (reds, greens)
+
+
+def test_single_undo_in_the_gui(gui):
+    _no_error(gui, "undo")
+    u = gui["undo"]
+    assert u["results_after"] == 0 and u["objects_after"] == 1  # only the part is left
+    assert u["colors_after"] == 1  # faces back to one colour
+    assert u["results_after_redo"] == 5 and u["colors_after_redo"] >= 4
+
+
+def test_results_written_headless_get_colours_in_the_gui(gui):
+    _no_error(gui, "headless_document")
+    h = gui["headless"]
+    assert h["colors_match"] and h["n_colors"] == len(cases.pin_plate().Faces)
+    assert set(h["proxies"]) == {"ViewProviderResult"} and h["group_proxy"] == "ViewProviderResultGroup"
+
+
+def test_scan_import_units_and_decimation(gui):
+    _no_error(gui, "import_scan")
+    assert gui["units_m"]["units"] == "m" and gui["units_m"]["factor"] == 1000.0
+    s = gui["scan"]
+    assert s["ok"] and s["type"] == "Points::Feature" and s["units_detected"] == "mm"
+    assert s["full_points"] == s["PointCount"] and s["DisplayedPoints"] == s["kernel_points"] < s["PointCount"]
+
+
+def test_segment_panel_previews_and_applies(gui):
+    _no_error(gui, "segment_panel")
+    s = gui["segment"]
+    assert s["clusters"] >= 8 and s["preview_node"] and s["voxel_plot"] and s["variance_plot"]
+    assert s["group_children"] == s["clusters"] and s["preview_removed"]
+
+
+def test_lever_inspection_rejects_the_pin(gui):
+    _no_error(gui, "lever_inspection")
+    lever = gui["lever"]
+    if "skipped" in lever:
+        pytest.fail(lever["skipped"])
+    assert lever["scan_input"] == "lever_cavity_1" and lever["table_rows"] == 5 and lever["progress"] == 100
+    assert lever["verdicts"]["D1"] == "reject" and lever["verdicts"]["D2"] == "accept"
+    assert lever["values"]["D1"] == pytest.approx(2.0, abs=0.005)
+    colors = preferences.verdict_colors()
+    assert lever["face_colors"]["D1"][0] == pytest.approx(colors["reject"], abs=2e-3)
+    assert lever["face_colors"]["D2"][0] == pytest.approx(colors["accept"], abs=2e-3)
+    assert lever["deviation"]["clouds"] == 1 and lever["deviation"]["mode"] == "Color"
+    assert (ARTIFACTS / "lever_results.png").exists() and (ARTIFACTS / "lever_drawing.png").exists()
+
+
+def test_commands_open_panels_and_preferences_round_trip(gui):
+    _no_error(gui, "commands_and_preferences")
+    assert all(gui["commands_opened"].values()), gui["commands_opened"]
+    p = gui["preferences"]
+    assert p["voxels"] == "32x16x8" == p["reloaded_voxels"] and p["instrument_u"] == pytest.approx(0.005)
+    assert p["reject"] == pytest.approx((0.8, 0.0, 0.2), abs=3e-3)
+
+
+def test_plan_panel(gui):
+    _no_error(gui, "plan_panel")
+    p = gui["plan"]
+    if "skipped" in p:
+        pytest.fail(p["skipped"])
+    assert p["imported"] == 5 and p["rows_after_add"] == 6 and p["rows_after_delete"] == 5
+    assert p["suggested_pin"] == pytest.approx(2.0)
+    d = p["dialog"]
+    pins = cases.find_faces(_lever_shape(), "Cylinder", 1.0)
+    assert d["faces"] == [pins[1]]
+    assert d["first"] == ["diameter", pytest.approx(2.0), "-0.05", "0.05"]  # type and nominal from the geometry
+    assert d["radius"] == ["radius", pytest.approx(1.0), pytest.approx(-0.05)]
+    assert d["geometric"] == ["cylindricity", 0.0, None, pytest.approx(0.05)]
+
+
+def _lever_shape():
+    from freecad_voxinspect.freecad.parts import build_part
+
+    return build_part("latching_lever")[0]
+
+
+def test_cancel_leaves_the_document_unchanged(gui):
+    _no_error(gui, "cancel")
+    c = gui["cancel"]
+    assert c["returned"] and c["stage"].startswith("cancelled") and c["max_fraction"] < 0.9
+    assert c["unchanged"] and c["undo_unchanged"] and "cancelled" not in c["groups"]
