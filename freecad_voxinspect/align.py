@@ -236,9 +236,13 @@ def _vote_translation(R: np.ndarray, scan_feats: list, nom_feats: list, frame: n
         if not cand:
             continue
         cand = np.asarray(cand)
+        owner = np.array([id(s) for s, _ in pairs])
+        weight = np.array([s.weight for s, _ in pairs])
         scores = np.zeros(len(cand))
-        for (s, n), c in zip(pairs, cand):
-            scores += s.weight * (np.abs(cand - c) <= tol)
+        for o in np.unique(owner):  # each scan feature counts once per shift, however many faces it fits
+            mine = owner == o
+            hit = (np.abs(cand[:, None] - cand[mine][None, :]) <= tol).any(axis=1)
+            scores += weight[mine][0] * hit
         t += cand[int(np.argmax(scores))] * e
     return t
 

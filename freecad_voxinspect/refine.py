@@ -37,6 +37,28 @@ class Surface:
         return np.abs(axis_distances(p, self.point, self.normal_or_axis) - self.radius)
 
 
+def surface_distances(points: np.ndarray, pidx: np.ndarray, surf: np.ndarray, surfaces: list) -> np.ndarray:
+    """Distance of point ``pidx[k]`` to surface ``surf[k]``, vectorised per kind (planes in one pass)."""
+    dist = np.empty(len(pidx))
+    kinds = np.array([s.kind == "plane" for s in surfaces])
+    normals = np.array([s.normal_or_axis for s in surfaces])
+    anchor = np.array([s.point for s in surfaces])
+    plane = kinds[surf]
+    if plane.any():
+        sp = surf[plane]
+        p = points[pidx[plane]]
+        dist[plane] = np.abs(np.einsum("ij,ij->i", p - anchor[sp], normals[sp]))
+    cyl = ~plane
+    if cyl.any():
+        radius = np.array([s.radius for s in surfaces])
+        sc = surf[cyl]
+        d = points[pidx[cyl]] - anchor[sc]
+        along = np.einsum("ij,ij->i", d, normals[sc])
+        radial = np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - along ** 2, 0.0))
+        dist[cyl] = np.abs(radial - radius[sc])
+    return dist
+
+
 def _expand(grid: VoxelGrid, voxels: np.ndarray) -> tuple:
     """Point indices of the given voxels (concatenated) and the position of their voxel in ``voxels``."""
     counts = grid.counts[voxels]
@@ -71,11 +93,7 @@ def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, 
     ncand = np.bincount(pv, minlength=len(grid.keys))
     pidx, which = _expand(grid, pv)
     surf = pc[which]
-    dist = np.empty(len(pidx))
-    for s_id, s in enumerate(surfaces):
-        m = surf == s_id
-        if m.any():
-            dist[m] = s.distance(points[pidx[m]])
+    dist = surface_distances(points, pidx, surf, surfaces)
     ok = dist <= tol[surf]
     single = ncand[pv[which]] == 1
     fast = ok & single
@@ -164,27 +182,29 @@ def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surf
 
     touching = _touching_pairs(labels, grid, n)
     sizes = np.bincount(labels[labels >= 0], minlength=n)
-    for i in range(n):
-        for j in range(i + 1, n):
-            si, sj = surfaces[i], surfaces[j]
-            if si.kind != sj.kind:
+    cylinders = [i for i, x in enumerate(surfaces) if x.kind == "cylinder"]
+    candidates = {p for p in touching if surfaces[p[0]].kind == surfaces[p[1]].kind == "plane"}
+    candidates |= {(i, j) for a, i in enumerate(cylinders) for j in cylinders[a + 1:]}
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(n + 1))
+    for i, j in sorted(candidates):
+        si, sj = surfaces[i], surfaces[j]
+        if si.kind == "plane":
+            if 1.0 - abs(float(si.normal_or_axis @ sj.normal_or_axis)) > l2:
                 continue
-            if si.kind == "plane":
-                if (i, j) not in touching or 1.0 - abs(float(si.normal_or_axis @ sj.normal_or_axis)) > l2:
-                    continue
-                # the smaller cluster must lie on the larger one's plane (its own normal may be poor: a sliver)
-                big, small = (i, j) if sizes[i] >= sizes[j] else (j, i)
-                sb = surfaces[big]
-                d = surfaces[big].distance(points[labels == small])
-                same = bool(np.mean(d <= 3.0 * max(sb.rms, sigma)) >= 0.9)
-            else:
-                same_r = abs(si.radius - sj.radius) <= max(3 * sigma, 0.005 * sj.radius)
-                cosang = abs(float(si.normal_or_axis @ sj.normal_or_axis))
-                off = float(axis_distances(sj.point[None, :], si.point, si.normal_or_axis)[0])
-                coaxial = cosang >= np.cos(np.radians(0.5)) and off <= max(3 * sigma, 0.005 * si.radius)
-                same = same_r and coaxial
-            if same:
-                parent[find(j)] = find(i)
+            # the smaller cluster must lie on the larger one's plane (its own normal may be poor: a sliver)
+            big, small = (i, j) if sizes[i] >= sizes[j] else (j, i)
+            sb = surfaces[big]
+            d = sb.distance(points[order[bounds[small]:bounds[small + 1]]])
+            same = len(d) > 0 and bool(np.mean(d <= 3.0 * max(sb.rms, sigma)) >= 0.9)
+        else:
+            same_r = abs(si.radius - sj.radius) <= max(3 * sigma, 0.005 * sj.radius)
+            cosang = abs(float(si.normal_or_axis @ sj.normal_or_axis))
+            off = float(axis_distances(sj.point[None, :], si.point, si.normal_or_axis)[0])
+            coaxial = cosang >= np.cos(np.radians(0.5)) and off <= max(3 * sigma, 0.005 * si.radius)
+            same = same_r and coaxial
+        if same:
+            parent[find(j)] = find(i)
     roots = [find(i) for i in range(n)]
     if len(set(roots)) == n:
         return labels, surfaces

@@ -128,7 +128,8 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     progress(0.4, "plane clustering")
     delta = 5.0 * sigma
     pc = cluster_planes(grid, fits, planar, eps=l2, delta=delta)
-    big = np.flatnonzero(pc.count >= min_points)
+    nvox_all = np.bincount(pc.voxel_label[pc.voxel_label >= 0], minlength=len(pc.count))
+    big = np.flatnonzero((pc.count >= min_points) & (nvox_all >= 3))  # a plane spans a few voxels at least
     irs = intrinsic_reference_system(pc.directions, pc.direction_population, fallback=points)
     t = lap("plane_clustering", t)
     progress(0.55, "cylinders")

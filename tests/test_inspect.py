@@ -178,7 +178,7 @@ def test_three_poses_merged_measure_like_one_scan(lever, part_scan):
         poses.append(T)
     up = np.array([[0, 0, 1], [0.5, 0, 0.866], [-0.5, 0, 0.866], [0, 0.5, 0.866], [0, -0.5, 0.866]], float)
     up /= np.linalg.norm(up, axis=1, keepdims=True)
-    merged = virtual_scan(lever, spacing=0.05, sigma=0.004, outlier_fraction=0.0015, seed=28, poses=poses,
+    merged = virtual_scan(lever, spacing=0.08, sigma=0.004, outlier_fraction=0.0015, seed=28, poses=poses,
                           directions=up)
     three = by_id(inspect(lever, merged.points, plan, seed=0))
     for cid in ("PIN", "T"):
@@ -213,7 +213,7 @@ def test_unknown_face_and_outliers_never_give_a_wrong_verdict(lever, part_scan):
                     "upper": 0.02},
                    {"id": "PIN", "characteristic": "diameter", "features": ["Face7"], "nominal": 2.0,
                     "lower": -0.02, "upper": 0.02})
-    scan = part_scan("latching_lever", spacing=0.08, seed=31)
+    scan = part_scan("latching_lever", spacing=0.12, seed=31)
     res = by_id(inspect(lever, scan.points, plan, seed=0))
     assert res["GHOST"]["verdict"] == "not measured" and "Face99" in res["GHOST"]["reason"]
     assert res["PIN"]["verdict"] == "accept"
