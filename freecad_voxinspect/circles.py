@@ -27,6 +27,9 @@ def _check(xy: np.ndarray) -> np.ndarray:
     xy = np.asarray(xy, dtype=np.float64)
     if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 3:
         raise VoxInspectError(f"a circle fit needs at least 3 points in 2-D, got shape {xy.shape}")
+    sv = np.linalg.svd(xy - xy.mean(axis=0), compute_uv=False)
+    if sv[1] <= 1e-12 * max(sv[0], 1e-300):
+        raise VoxInspectError("the points are collinear (or equal): no circle")
     return xy
 
 
