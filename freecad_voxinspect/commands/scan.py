@@ -1,0 +1,75 @@
+"""``voxinspect scan``: scan a CAD part (STEP/FCStd/BREP or a builtin case-study part) virtually, write the cloud.
+
+The true face of every point (0-based into the part's faces, ``FaceN`` = index + 1, -1 = outlier) can be
+written beside it, so the cloud can serve as ground truth for segmentation and inspection.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from freecad_voxinspect.errors import InputError
+
+BUILTIN = "builtin:"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("cad", metavar="CAD_OR_PARTNAME",
+                        help="STEP/STP, FCStd or BREP file, or a builtin part: builtin:latching_lever "
+                             "(gauge_block, latching_lever, din_rail_clip, flange, thin_box)")
+    parser.add_argument("--out", required=True, help="output cloud (.ply, .pcd, .xyz)")
+    parser.add_argument("--spacing", type=float, default=0.05, help="mean point spacing on the surface, mm")
+    parser.add_argument("--sigma", type=float, default=0.004, help="noise std along the normal, mm")
+    parser.add_argument("--outliers", type=float, default=0.0015, help="outlier fraction (0.0015 = 0.15 %%)")
+    parser.add_argument("--max-incidence", type=float, default=70.0, help="max laser incidence angle, degrees")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (same seed, same cloud)")
+    parser.add_argument("--no-misalign", action="store_true", help="keep the cloud in CAD coordinates")
+    parser.add_argument("--object", default=None, help="FCStd object name or label (default: largest visible solid)")
+    parser.add_argument("--truth-out", default=None, help="write the true face per point (int32 .npy, -1 = outlier)")
+    parser.add_argument("--step-out", default=None, help="also write the part as STEP (handy for builtin parts)")
+
+
+def _shape(spec: str, object_name):
+    from freecad_voxinspect.freecad.parts import PARTS, build_part
+    from freecad_voxinspect.freecad.shapes import load_shape
+
+    if spec.startswith(BUILTIN):
+        name = spec[len(BUILTIN):]
+        return build_part(name)[0], name
+    if not Path(spec).exists() and spec in PARTS:
+        return build_part(spec)[0], spec
+    return load_shape(spec, object_name=object_name), Path(spec).stem
+
+
+def run(args: argparse.Namespace) -> int:
+    from freecad_voxinspect.cloud import write_cloud
+    from freecad_voxinspect.freecad.parts import save_step
+    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.virtualscan import virtual_scan
+
+    shape, name = _shape(args.cad, args.object)
+    nominal = nominal_from_shape(shape, name=name)
+    scan = virtual_scan(nominal, spacing=args.spacing, max_incidence_deg=args.max_incidence, sigma=args.sigma,
+                        outlier_fraction=args.outliers, misalign=not args.no_misalign, seed=args.seed)
+    if len(scan) == 0:
+        raise InputError("the virtual scan saw no point (spacing too large?)", field="spacing")
+    out = write_cloud(args.out, scan.points)
+    if args.truth_out:
+        path = Path(args.truth_out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:  # np.save(str) would append .npy to any other suffix
+            np.save(fh, scan.face.astype(np.int32))
+    if args.step_out:
+        save_step(shape, args.step_out)
+    counts = np.bincount(scan.face + 1, minlength=len(nominal.faces) + 1)
+    summary = {"part": name, "out": str(out), "points": int(len(scan)), "outliers": int(counts[0]),
+               "faces": {f.name: int(c) for f, c in zip(nominal.faces, counts[1:])},
+               "transform": np.round(scan.transform, 9).tolist()}
+    json.dump(summary, sys.stdout)
+    sys.stdout.write("\n")
+    return 0

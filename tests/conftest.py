@@ -1,0 +1,80 @@
+"""Shared fixtures: the thesis' case-study parts as nominal models and virtual scans, cached for the session.
+
+``part_nominal("latching_lever")`` builds the FreeCAD solid once; ``part_scan("latching_lever", sigma=0.004)``
+scans it once per distinct argument set (defaults: σ = 4 µm, 0.15 % outliers, random pose, seed 0).
+Fixtures hand out the cached objects: they are frozen dataclasses, but their arrays are shared — copy before
+modifying them in a test.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """``../shared/data`` beside the repository (NIST PMI, QIF, … — read-only, never copied into the repo)."""
+    return REPO.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def part_shape():
+    """Factory ``part_shape(name) -> (Part.Shape, truth dict)`` for the builtin parts, cached per name."""
+    from freecad_voxinspect.freecad.parts import build_part
+
+    cache: dict = {}
+
+    def get(name: str):
+        if name not in cache:
+            cache[name] = build_part(name)
+        return cache[name]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def part_nominal(part_shape):
+    """Factory ``part_nominal(name, deflection=0.02) -> Nominal`` for the builtin parts, cached."""
+    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+
+    cache: dict = {}
+
+    def get(name: str, deflection: float = 0.02):
+        key = (name, deflection)
+        if key not in cache:
+            cache[key] = nominal_from_shape(part_shape(name)[0], name=name, deflection=deflection)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def part_scan(part_nominal):
+    """Factory ``part_scan(name, **virtual_scan_kwargs) -> VirtualScan``, cached per (name, arguments)."""
+    from freecad_voxinspect.virtualscan import virtual_scan
+
+    cache: dict = {}
+
+    def freeze(v):
+        if hasattr(v, "tolist"):
+            v = v.tolist()
+        if isinstance(v, (list, tuple)):
+            return tuple(freeze(x) for x in v)
+        return v
+
+    def get(name: str, **kw):
+        kw.setdefault("spacing", 0.05)
+        kw.setdefault("sigma", 0.004)
+        kw.setdefault("outlier_fraction", 0.0015)
+        kw.setdefault("misalign", True)
+        kw.setdefault("seed", 0)
+        key = (name, tuple(sorted((k, freeze(v)) for k, v in kw.items())))
+        if key not in cache:
+            cache[key] = virtual_scan(part_nominal(name), **kw)
+        return cache[key]
+
+    return get
