@@ -16,7 +16,7 @@ import numpy as np
 
 from freecad_voxinspect.errors import VoxInspectError
 from freecad_voxinspect.fit import axis_distances, fit_cylinder, fit_plane
-from freecad_voxinspect.voxel import VoxelGrid
+from freecad_voxinspect.voxel import VoxelGrid, stable_order
 
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=np.int64)
 
@@ -38,41 +38,46 @@ class Surface:
 
 
 def surface_distances(points: np.ndarray, pidx: np.ndarray, surf: np.ndarray, surfaces: list) -> np.ndarray:
-    """Distance of point ``pidx[k]`` to surface ``surf[k]``, vectorised per kind (planes in one pass)."""
+    """Distance of point ``pidx[k]`` to surface ``surf[k]``, vectorised per kind (``np.take`` gathers: about
+    twice as fast as fancy indexing on big arrays)."""
     dist = np.empty(len(pidx))
-    kinds = np.array([s.kind == "plane" for s in surfaces])
-    normals = np.array([s.normal_or_axis for s in surfaces])
-    anchor = np.array([s.point for s in surfaces])
-    plane = kinds[surf]
+    is_plane = np.array([s.kind == "plane" for s in surfaces])
+    direction = np.array([s.normal_or_axis for s in surfaces], dtype=np.float64)
+    anchor = np.array([s.point for s in surfaces], dtype=np.float64)
+    plane = np.take(is_plane, surf)
     if plane.any():
         sp = surf[plane]
-        p = points[pidx[plane]]
-        dist[plane] = np.abs(np.einsum("ij,ij->i", p - anchor[sp], normals[sp]))
+        p = np.take(points, pidx[plane], axis=0)
+        offset = np.einsum("ij,ij->i", direction, anchor)
+        dist[plane] = np.abs(np.einsum("ij,ij->i", p, np.take(direction, sp, axis=0)) - np.take(offset, sp))
     cyl = ~plane
     if cyl.any():
         radius = np.array([s.radius for s in surfaces])
         sc = surf[cyl]
-        d = points[pidx[cyl]] - anchor[sc]
-        along = np.einsum("ij,ij->i", d, normals[sc])
+        d = np.take(points, pidx[cyl], axis=0) - np.take(anchor, sc, axis=0)
+        along = np.einsum("ij,ij->i", d, np.take(direction, sc, axis=0))
         radial = np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - along ** 2, 0.0))
-        dist[cyl] = np.abs(radial - radius[sc])
+        dist[cyl] = np.abs(radial - np.take(radius, sc))
     return dist
 
 
 def _expand(grid: VoxelGrid, voxels: np.ndarray) -> tuple:
-    """Point indices of the given voxels (concatenated) and the position of their voxel in ``voxels``."""
+    """Positions in ``grid.order`` of the points of the given voxels (concatenated, so runs are contiguous
+    in memory) and the position of their voxel in ``voxels``."""
     counts = grid.counts[voxels]
     total = int(counts.sum())
     which = np.repeat(np.arange(len(voxels)), counts)
-    starts = grid.offsets[voxels]
     first = np.cumsum(counts) - counts
-    pos = np.arange(total) - np.repeat(first, counts) + np.repeat(starts, counts)
-    return grid.order[pos], which
+    pos = np.arange(total) - np.repeat(first - grid.offsets[voxels], counts)
+    return pos, which
 
 
 def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, surfaces: list,
-                  sigma: float, k: float = 3.0) -> np.ndarray:
-    """Label every point with the nearest candidate surface within k·max(rms, σ), else -1."""
+                  sigma: float, k: float = 3.0, sorted_points: np.ndarray | None = None) -> np.ndarray:
+    """Label every point with the nearest candidate surface within k·max(rms, σ), else -1.
+
+    ``sorted_points`` = ``points[grid.order]`` (pass it when calling repeatedly): distances are computed on
+    voxel-contiguous memory instead of gathering points at random."""
     n = len(points)
     labels = np.full(n, -1, dtype=np.int32)
     if not surfaces:
@@ -91,28 +96,43 @@ def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, 
     pair = np.unique(pv.astype(np.int64) * (len(surfaces) + 1) + pc)
     pv, pc = pair // (len(surfaces) + 1), pair % (len(surfaces) + 1)
     ncand = np.bincount(pv, minlength=len(grid.keys))
-    pidx, which = _expand(grid, pv)
-    surf = pc[which]
-    dist = surface_distances(points, pidx, surf, surfaces)
-    ok = dist <= tol[surf]
-    single = ncand[pv[which]] == 1
-    fast = ok & single
-    labels[pidx[fast]] = surf[fast]
-    multi = ok & ~single
-    if multi.any():
-        mp, ms, md = pidx[multi], surf[multi], dist[multi] / tol[surf[multi]]
-        order = np.lexsort((md, mp))
-        mp, ms = mp[order], ms[order]
-        first = np.r_[True, mp[1:] != mp[:-1]]
-        labels[mp[first]] = ms[first]
+    if sorted_points is None:
+        sorted_points = points[grid.order]
+
+    def label_chunk(cv: np.ndarray, cc: np.ndarray) -> None:
+        pos, which = _expand(grid, cv)
+        surf = cc[which]
+        dist = surface_distances(sorted_points, pos, surf, surfaces)
+        pidx = grid.order[pos]
+        ok = dist <= tol[surf]
+        single = ncand[cv[which]] == 1
+        fast = ok & single
+        labels[pidx[fast]] = surf[fast]
+        multi = ok & ~single
+        if multi.any():
+            mp, ms, md = pidx[multi], surf[multi], dist[multi] / tol[surf[multi]]
+            order = np.lexsort((md, mp))
+            mp, ms = mp[order], ms[order]
+            first = np.r_[True, mp[1:] != mp[:-1]]
+            labels[mp[first]] = ms[first]
+
+    # numpy releases the GIL in these array passes: two threads on two halves (split at a voxel boundary,
+    # so every point is written by one thread only) use both cores.
+    if n < 200_000 or len(pv) < 2:
+        label_chunk(pv, pc)
+    else:
+        half = int(np.searchsorted(pv, pv[len(pv) // 2]))
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(label_chunk, (pv[:half], pv[half:]), (pc[:half], pc[half:])))
     return labels
 
 
 def refit(points: np.ndarray, labels: np.ndarray, surfaces: list) -> list:
     """Least-squares refit of every surface on its final points (a surface left with too few keeps its fit)."""
-    order = np.argsort(labels, kind="stable")
-    sl = labels[order]
-    bounds = np.searchsorted(sl, np.arange(len(surfaces) + 1))
+    order = stable_order(labels.astype(np.int64) + 1)
+    bounds = np.searchsorted(labels[order], np.arange(len(surfaces) + 1))
     out = []
     for i, s in enumerate(surfaces):
         idx = order[bounds[i]:bounds[i + 1]]
@@ -122,7 +142,7 @@ def refit(points: np.ndarray, labels: np.ndarray, surfaces: list) -> list:
                 out.append(Surface("plane", f.normal, f.point, 0.0, f.rms))
                 continue
             if s.kind == "cylinder" and len(idx) >= 12:
-                f = fit_cylinder(points[idx], s.normal_or_axis, s.point, s.radius)
+                f = fit_cylinder(points[idx], s.normal_or_axis, s.point, s.radius, max_points=50_000)
                 out.append(Surface("cylinder", f.axis, f.center, f.radius, f.rms))
                 continue
         except VoxInspectError:
@@ -185,7 +205,7 @@ def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surf
     cylinders = [i for i, x in enumerate(surfaces) if x.kind == "cylinder"]
     candidates = {p for p in touching if surfaces[p[0]].kind == surfaces[p[1]].kind == "plane"}
     candidates |= {(i, j) for a, i in enumerate(cylinders) for j in cylinders[a + 1:]}
-    order = np.argsort(labels, kind="stable")
+    order = stable_order(labels.astype(np.int64) + 1)
     bounds = np.searchsorted(labels[order], np.arange(n + 1))
     for i, j in sorted(candidates):
         si, sj = surfaces[i], surfaces[j]

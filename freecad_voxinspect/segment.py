@@ -22,7 +22,7 @@ from freecad_voxinspect.localfit import local_fits
 from freecad_voxinspect.progress import ProgressFn, null_progress
 from freecad_voxinspect.refine import Surface, assign_points, merge_surfaces, refit
 from freecad_voxinspect.threshold import Threshold, iterative_threshold
-from freecad_voxinspect.voxel import VoxelGrid, parse_voxels, voxelize
+from freecad_voxinspect.voxel import VoxelGrid, parse_voxels, stable_order, voxelize
 
 
 @dataclass(frozen=True)
@@ -139,7 +139,8 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     owner = np.full(len(grid.keys), -1, dtype=np.int64)
     for new, old in enumerate(solid):
         owner[pc.voxel_label == old] = new
-    labels = assign_points(points, grid, owner, _plane_surfaces(pc, solid), sigma)
+    sorted_points = points[grid.order]  # voxel-contiguous copy for the repeated distance passes
+    labels = assign_points(points, grid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=sorted_points)
     t = lap("plane_points", t)
     progress(0.55, "cylinders")
     curved = dense & (owner < 0)
@@ -162,19 +163,18 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         owner[c.voxels] = len(surfaces)
         surfaces.append(Surface("cylinder", c.axis, c.center, c.radius, c.rms))
         seeds.append(c.voxels)
-    labels = assign_points(points, grid, owner, surfaces, sigma)
+    labels = assign_points(points, grid, owner, surfaces, sigma, sorted_points=sorted_points)
     surfaces = refit(points, labels, surfaces)
-    labels = assign_points(points, grid, owner, surfaces, sigma)
     t = lap("refine", t)
     if second_pass:
         progress(0.85, "second pass")
         labels, surfaces, seeds = _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points,
                                                rng)
         t = lap("second_pass", t)
-    surfaces = refit(points, labels, surfaces)
     labels, surfaces = merge_surfaces(points, labels, grid, surfaces, sigma, l2)
     # final pass: every voxel is owned by the surface most of its points joined, all surfaces compete again
-    labels = assign_points(points, grid, _majority_owner(grid, labels, len(surfaces)), surfaces, sigma)
+    labels = assign_points(points, grid, _majority_owner(grid, labels, len(surfaces)), surfaces, sigma,
+                           sorted_points=sorted_points)
     surfaces = refit(points, labels, surfaces)
     clusters = _build_clusters(points, labels, surfaces, seeds, min_points)
     irs = _refine_irs(irs, [c.cluster for c in clusters])
@@ -262,12 +262,11 @@ class _Built:
 
 
 def _build_clusters(points, labels, surfaces, seeds, min_points) -> list:
-    order = np.argsort(labels, kind="stable")
-    sl = labels[order]
-    bounds = np.searchsorted(sl, np.arange(len(surfaces) + 1))
+    order = stable_order(labels.astype(np.int64) + 1)
+    bounds = np.searchsorted(labels[order], np.arange(len(surfaces) + 1))
     built = []
     for i, s in enumerate(surfaces):
-        idx = np.sort(order[bounds[i]:bounds[i + 1]])
+        idx = order[bounds[i]:bounds[i + 1]]  # ascending: the order is a stable sort
         if len(idx) < min_points:
             continue
         cid = len(built)

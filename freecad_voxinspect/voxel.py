@@ -101,6 +101,24 @@ class VoxelGrid:
         return len(self.keys) / float(np.prod(self.shape))
 
 
+def stable_order(keys: np.ndarray) -> np.ndarray:
+    """``np.argsort(keys, kind="stable")`` for non-negative integer keys, in O(N): LSD radix sort by 16-bit
+    digits (numpy sorts 16-bit integers with a radix sort), instead of an O(N log N) merge sort."""
+    keys = np.asarray(keys)
+    if len(keys) == 0:
+        return np.zeros(0, dtype=np.int64)
+    top = int(keys.max())
+    if top < 0 or int(keys.min()) < 0:
+        return np.argsort(keys, kind="stable")
+    order = np.argsort((keys & 0xFFFF).astype(np.uint16), kind="stable")
+    shift = 16
+    while top >> shift:
+        digit = ((keys[order] >> shift) & 0xFFFF).astype(np.uint16)
+        order = order[np.argsort(digit, kind="stable")]
+        shift += 16
+    return order
+
+
 def parse_voxels(spec: str | tuple | None) -> str | tuple:
     """``"auto"``/None or ``"32x16x8"``/(32, 16, 8) → ``"auto"`` or a tuple of powers of two."""
     if spec is None or (isinstance(spec, str) and spec.strip().lower() == "auto"):
@@ -184,7 +202,7 @@ def voxelize(points: np.ndarray, voxels: str | tuple | None = "auto", gamma: np.
     np.clip(ijk, 0, np.array(shape) - 1, out=ijk)
     kx, ky, kz = shape
     key = (ijk[:, 0] * ky + ijk[:, 1]) * kz + ijk[:, 2]
-    order = np.argsort(key, kind="stable")
+    order = stable_order(key)
     sorted_keys = key[order]
     starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
     keys = sorted_keys[starts]
