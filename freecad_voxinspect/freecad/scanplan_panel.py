@@ -25,8 +25,9 @@ from freecad_voxinspect.progress import Cancelled
 
 COMMAND_NAME = "VoxInspect_ScanPlan"
 SIMULATOR = "simulator"
-COLUMNS = ("scan", "rank", "pose", "stability", "visibility", "handling", "score")
-THUMB = (84, 60)
+COLUMNS = ("rank", "pose", "stability", "visibility", "handling", "score")
+THUMB = (72, 54)
+LAYOUT = (380, 300)
 
 
 def _pixmap(png: bytes):
@@ -47,6 +48,45 @@ def throttled(progress, interval: float = 0.15):
             progress(fraction, stage)
 
     return call
+
+
+class FigureLabel(QtGui.QWidget):
+    """Shows a figure scaled down to the available width (aspect kept), so the panel fits a narrow combo view."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.source = QtGui.QPixmap()
+        self.setSizePolicy(QtGui.QSizePolicy.Expanding, QtGui.QSizePolicy.Preferred)
+
+    def setPixmap(self, pixmap) -> None:  # noqa: N802 (Qt's name)
+        self.source = pixmap
+        self.updateGeometry()
+        self.update()
+
+    def pixmap(self):
+        return self.source
+
+    def sizeHint(self):  # noqa: N802
+        return self.source.size() if not self.source.isNull() else QtCore.QSize(200, 150)
+
+    def minimumSizeHint(self):  # noqa: N802
+        return QtCore.QSize(120, 96)
+
+    def hasHeightForWidth(self):  # noqa: N802
+        return not self.source.isNull()
+
+    def heightForWidth(self, width):  # noqa: N802
+        w, h = self.source.width(), self.source.height()
+        return int(h * min(1.0, width / w)) if w else 0
+
+    def paintEvent(self, event):  # noqa: N802
+        if self.source.isNull():
+            return
+        scaled = self.source.scaled(min(self.width(), self.source.width()), self.height(), QtCore.Qt.KeepAspectRatio,
+                                    QtCore.Qt.SmoothTransformation)
+        painter = QtGui.QPainter(self)
+        painter.drawPixmap((self.width() - scaled.width()) // 2, 0, scaled)
+        painter.end()
 
 
 def _alive(doc, obj) -> bool:
@@ -87,11 +127,10 @@ class ScanPlanPanel:
         for box, value in ((self.table_x, 500.0), (self.table_y, 360.0)):
             box.setRange(10.0, 5000.0)
             box.setDecimals(0)
-            box.setSuffix(" mm")
             box.setValue(value)
             table.addWidget(box)
         table.insertWidget(1, QtGui.QLabel("×"))
-        form.addRow("Table", table)
+        form.addRow("Table (mm)", table)
         self.count = QtGui.QSpinBox()
         self.count.setRange(1, 7)
         self.count.setValue(3)
@@ -107,6 +146,7 @@ class ScanPlanPanel:
         self.info.setWordWrap(True)
         outer.addWidget(self.info)
         self.tabs = QtGui.QTabWidget()
+        self.tabs.setUsesScrollButtons(True)
         self.tabs.addTab(self._orientations_tab(), "Orientations")
         self.tabs.addTab(self._layout_tab(), "Table layout")
         self.tabs.addTab(self._export_tab(), "Predict && export")
@@ -125,13 +165,20 @@ class ScanPlanPanel:
         v = QtGui.QVBoxLayout(w)
         self.orient_table = QtGui.QTableWidget(0, len(COLUMNS))
         self.orient_table.setHorizontalHeaderLabels(list(COLUMNS))
+        for c, tip in enumerate(("tick to scan this orientation (#k = place in the scanning order), then Re-plan",
+                                 "the part resting on the table in this orientation",
+                                 "tan of the tipping angle: centre of mass to support edge / its height",
+                                 "surface fraction the laser can see from the allowed head directions",
+                                 "ease of placing: large support, low part", "weighted score (ranking)")):
+            self.orient_table.horizontalHeaderItem(c).setToolTip(tip)
         self.orient_table.setEditTriggers(QtGui.QAbstractItemView.NoEditTriggers)
         self.orient_table.setSelectionBehavior(QtGui.QAbstractItemView.SelectRows)
         self.orient_table.verticalHeader().setVisible(False)
         self.orient_table.setMinimumHeight(3 * (THUMB[1] + 6) + 30)
         self.orient_table.itemChanged.connect(self._on_item_changed)
         v.addWidget(self.orient_table)
-        self.replan_button = QtGui.QPushButton("Re-plan with the checked orientations")
+        self.replan_button = QtGui.QPushButton("Re-plan")
+        self.replan_button.setToolTip("plan again with the ticked orientations")
         self.replan_button.setEnabled(False)
         self.replan_button.clicked.connect(lambda: self.replan())
         v.addWidget(self.replan_button)
@@ -143,8 +190,7 @@ class ScanPlanPanel:
         self.layout_combo = QtGui.QComboBox()
         self.layout_combo.currentIndexChanged.connect(lambda *_: self._show_layout())
         v.addWidget(self.layout_combo)
-        self.layout_view = QtGui.QLabel()
-        self.layout_view.setAlignment(QtCore.Qt.AlignCenter)
+        self.layout_view = FigureLabel()
         v.addWidget(self.layout_view)
         v.addStretch(1)
         return w
@@ -159,10 +205,10 @@ class ScanPlanPanel:
         self.coverage = QtGui.QLabel("")
         self.coverage.setWordWrap(True)
         v.addWidget(self.coverage)
-        row = QtGui.QHBoxLayout()
+        row = QtGui.QVBoxLayout()
         self.export_buttons = {}
-        for text, slot in (("Export JSON…", self.export_json), ("DME program…", self.export_program),
-                           ("Summary…", self.export_summary)):
+        for text, slot in (("Export JSON…", self.export_json), ("Export I++ DME program…", self.export_program),
+                           ("Export summary…", self.export_summary)):
             b = QtGui.QPushButton(text)
             b.clicked.connect(lambda checked=False, s=slot: self._safe("Export", s))
             row.addWidget(b)
@@ -233,7 +279,7 @@ class ScanPlanPanel:
 
         def work(progress):
             return scanplan_doc.make_plan(self.doc, part, self.cavities.value(), table, orientations=orientations,
-                                          count=count, nominal=self.nominal(), progress=progress)
+                                          count=count, nominal=self.nominal(), progress=throttled(progress))
 
         out = self.progress.run(work, "Scan plan")
         if out is None:
@@ -263,14 +309,14 @@ class ScanPlanPanel:
         for r in range(self.orient_table.rowCount()):
             item = self.orient_table.item(r, 0)
             if item is not None and item.checkState() == QtCore.Qt.Checked:
-                checked.append(int(self.orient_table.item(r, 1).text()))
+                checked.append(int(item.data(QtCore.Qt.UserRole)))
         old = [r for r in (self.plan.order if self.plan else ()) if r in checked]
         return old + sorted(r for r in checked if r not in old)
 
     def set_checked(self, rank: int, checked: bool) -> None:
         """Tick or untick an orientation (as the user's click on its check box)."""
         for r in range(self.orient_table.rowCount()):
-            if int(self.orient_table.item(r, 1).text()) == rank:
+            if int(self.orient_table.item(r, 0).data(QtCore.Qt.UserRole)) == rank:
                 self.orient_table.item(r, 0).setCheckState(QtCore.Qt.Checked if checked else QtCore.Qt.Unchecked)
                 return
         raise KeyError(f"no orientation of rank {rank}")
@@ -312,29 +358,30 @@ class ScanPlanPanel:
         t.clearContents()
         t.setRowCount(len(p.orientations))
         for r, o in enumerate(p.orientations):
-            check = QtGui.QTableWidgetItem(f"#{p.order.index(o.rank) + 1}" if o.rank in p.order else "")
+            place = f" #{p.order.index(o.rank) + 1}" if o.rank in p.order else ""
+            check = QtGui.QTableWidgetItem(f"{o.rank}{place}")
+            check.setData(QtCore.Qt.UserRole, int(o.rank))
             check.setFlags(QtCore.Qt.ItemIsUserCheckable | QtCore.Qt.ItemIsEnabled | QtCore.Qt.ItemIsSelectable)
             check.setCheckState(QtCore.Qt.Checked if o.rank in p.order else QtCore.Qt.Unchecked)
             check.setToolTip("scan this orientation (then Re-plan)")
             t.setItem(r, 0, check)
-            t.setItem(r, 1, QtGui.QTableWidgetItem(str(o.rank)))
             thumb = QtGui.QLabel()
             thumb.setPixmap(_pixmap(scanplan_doc.thumbnail_png(p, o.rank, *THUMB)))
             thumb.setToolTip(f"support {o.support_area:.0f} mm², height {o.height:.1f} mm, footprint "
                              f"{o.footprint[0]:.1f} × {o.footprint[1]:.1f} mm")
-            t.setItem(r, 2, QtGui.QTableWidgetItem(""))
-            t.setCellWidget(r, 2, thumb)
+            t.setItem(r, 1, QtGui.QTableWidgetItem(""))
+            t.setCellWidget(r, 1, thumb)
             for c, (value, text) in enumerate(((o.stability, f"{o.stability:.3f}"),
                                                (o.visibility, f"{o.visibility:.1%}"),
                                                (o.handling, f"{o.handling:.3f}"),
-                                               (o.score, f"{o.score:.3f}")), start=3):
+                                               (o.score, f"{o.score:.3f}")), start=2):
                 item = QtGui.QTableWidgetItem(text)
                 item.setData(QtCore.Qt.UserRole, float(value))
-                item.setTextAlignment(int(QtCore.Qt.AlignRight | QtCore.Qt.AlignVCenter))
+                item.setTextAlignment(panels.enum_int(QtCore.Qt.AlignRight | QtCore.Qt.AlignVCenter))
                 t.setItem(r, c, item)
             t.setRowHeight(r, THUMB[1] + 4)
-        t.setColumnWidth(2, THUMB[0] + 4)
-        for c in (0, 1, 3, 4, 5, 6):
+        t.setColumnWidth(1, THUMB[0] + 4)
+        for c in (0, 2, 3, 4, 5):
             t.resizeColumnToContents(c)
         t.blockSignals(False)
 
@@ -342,7 +389,7 @@ class ScanPlanPanel:
         if self.plan is None or self.layout_combo.count() == 0:
             return
         rank = self.layout_combo.itemData(self.layout_combo.currentIndex())
-        self.layout_view.setPixmap(_pixmap(scanplan_doc.layout_png(self.plan, rank)))
+        self.layout_view.setPixmap(_pixmap(scanplan_doc.layout_png(self.plan, rank, *LAYOUT)))
 
     # ------------------------------------------------------------------------------------------- predict, export
     def predict(self):
@@ -354,7 +401,7 @@ class ScanPlanPanel:
 
         def work(progress):
             return scanplan_doc.predict_to_document(self.doc, part, self.plan, group=group, nominal=self.nominal(),
-                                                    progress=progress)
+                                                    progress=throttled(progress))
 
         out = self.progress.run(work, "Predict scan")
         if out is None:
