@@ -273,9 +273,10 @@ def pose_score(R: np.ndarray, t: np.ndarray, scan_feats: list, nom_feats: list, 
 def _icp(source: np.ndarray, target: SurfaceSamples, init: np.ndarray, distances: tuple) -> np.ndarray:
     import open3d as o3d
 
-    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source))
-    tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target.points))
-    tgt.normals = o3d.utility.Vector3dVector(target.normals)
+    # contiguous float64 arrays take Vector3dVector's fast path (a strided view is copied point by point)
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(source, dtype=np.float64)))
+    tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(target.points, dtype=np.float64)))
+    tgt.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(target.normals, dtype=np.float64))
     T = init.copy()
     for dist in distances:
         loss = o3d.pipelines.registration.TukeyLoss(k=dist)
@@ -334,7 +335,8 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
     spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
     inlier = max(3.0 * float(segmentation.sigma), 0.01)
     step = max(1, len(samples) // 60_000)  # point-to-plane ICP needs normals, not density
-    coarse = SurfaceSamples(samples.points[::step], samples.normals[::step], samples.face[::step])
+    coarse = SurfaceSamples(np.ascontiguousarray(samples.points[::step]), np.ascontiguousarray(samples.normals[::step]),
+                            samples.face[::step])
     coarse_spacing = spacing * np.sqrt(step)
     results, seen = [], []
     for score, R, t in scored:

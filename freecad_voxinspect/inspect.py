@@ -155,7 +155,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
     t = lap("segment", t)
     progress(0.45, "sample nominal")
     area = sum(f.area for f in nominal.faces)
-    spacing = max(0.03, float(np.sqrt(area / 250_000)))
+    spacing = max(0.03, float(np.sqrt(area / 120_000)))
     samples = sample_surface(nominal, spacing=spacing, rng=np.random.default_rng(seed))
     t = lap("nominal_samples", t)
     toleranced = set(plan.faces()) if plan is not None else set()

@@ -61,6 +61,20 @@ def boundary_points(face: NominalFace, spacing: float) -> np.ndarray:
     return a[idx] + (b - a)[idx] * t[:, None]
 
 
+def sample_edge_distances(nominal: Nominal, samples: SurfaceSamples, spacing: float) -> np.ndarray:
+    """Distance of every nominal sample to the boundary of its own face (computed on the samples, which are
+    far fewer than scan points; a scan point then inherits it from its nearest sample)."""
+    out = np.full(len(samples), np.inf)
+    order = np.argsort(samples.face, kind="stable")
+    bounds = np.searchsorted(samples.face[order], np.arange(len(nominal.faces) + 1))
+    for i, face in enumerate(nominal.faces):
+        idx = order[bounds[i]:bounds[i + 1]]
+        edge = boundary_points(face, max(spacing / 2, 0.01))
+        if len(idx) and len(edge):
+            out[idx], _ = cKDTree(edge).query(samples.points[idx], k=1, workers=-1)
+    return out
+
+
 def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -> np.ndarray:
     """Mask of the points within k robust σ of the face's own fitted surface."""
     keep = np.ones(len(pts), dtype=bool)
@@ -72,7 +86,8 @@ def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -
                 f = fit_plane(pts[keep])
                 res = (pts - f.point) @ f.normal
             elif face.kind == "cylinder":
-                f = fit_cylinder(pts[keep], face.params["axis"], face.params["center"], face.params["radius"])
+                f = fit_cylinder(pts[keep], face.params["axis"], face.params["center"], face.params["radius"],
+                                 max_points=30_000)
                 res = axis_distances(pts, f.center, f.axis) - f.radius
             else:
                 return keep
@@ -91,6 +106,9 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples, l
     dist, nearest = tree.query(points, k=1, workers=-1)
     face_of = samples.face[nearest]
     spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
+    edge_of_sample = sample_edge_distances(nominal, samples, spacing)
+    # distance of a point to its face's boundary ≥ that of its nearest sample minus their gap (conservative)
+    edge_dist = edge_of_sample[nearest] - dist
     matches = {}
     order = np.argsort(face_of, kind="stable")
     bounds = np.searchsorted(face_of[order], np.arange(len(nominal.faces) + 1))
@@ -103,10 +121,8 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples, l
         d = surface_distance(face, points[cand])
         near = np.abs(d) <= band if d is not None else dist[cand] <= band
         cand = cand[near]
-        edge = boundary_points(face, max(spacing / 2, 0.01))
-        if len(edge) and len(cand) and edge_margin > 0:
-            de, _ = cKDTree(edge).query(points[cand], k=1, workers=-1)
-            cand = cand[de >= edge_margin]
+        if edge_margin > 0:
+            cand = cand[edge_dist[cand] >= edge_margin]
         if len(cand) >= 12:
             cand = cand[_trim(face, points[cand])]
         reason = ""
