@@ -33,6 +33,9 @@ test: setup
 
 bench: setup
 	$(PY) bench/segment.py
+	$(PY) bench/inspect.py
+	$(PY) bench/plan.py
+	$(PY) bench/batch.py
 
 install-workbench: setup
 	$(PY) -m freecad_voxinspect.install
