@@ -92,3 +92,17 @@ def test_cli_reports_bad_input_without_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert "empty.ply" in err and "Traceback" not in err
+
+
+def test_e57_in_metres_reads_as_millimetres(tmp_path):
+    import pye57
+
+    path = tmp_path / "scan.e57"
+    e57 = pye57.E57(str(path), mode="w")
+    e57.write_scan_raw({"cartesianX": CLOUD[:, 0] / 1000, "cartesianY": CLOUD[:, 1] / 1000,
+                        "cartesianZ": CLOUD[:, 2] / 1000})
+    e57.close()
+    assert np.allclose(read_cloud(path), CLOUD, atol=1e-3)
+    (tmp_path / "bad.e57").write_bytes(b"not an e57 file at all" * 100)
+    with pytest.raises(InputError, match="bad.e57"):
+        read_cloud(tmp_path / "bad.e57")
