@@ -37,53 +37,77 @@ class CylinderCluster:
     method: str          # "irs" or "mlesac"
 
 
-def mlesac_cost(residuals: np.ndarray, sigma: float, spread: float) -> float:
-    """Negative log-likelihood of residuals under γ·N(0, σ) + (1 − γ)·U(spread), γ by a few EM steps."""
-    g = 0.5
+def mlesac_cost(residuals: np.ndarray, sigma: float, spread: float) -> np.ndarray:
+    """Negative log-likelihood of residuals (H, N) under γ·N(0, σ) + (1 − γ)·U(spread), γ by a few EM steps
+    per hypothesis (rows)."""
+    residuals = np.atleast_2d(residuals)
+    g = np.full((len(residuals), 1), 0.5)
     pdf_in = np.exp(-0.5 * (residuals / sigma) ** 2) / (np.sqrt(2 * np.pi) * sigma)
     pdf_out = 1.0 / spread
     for _ in range(4):
         p_in = g * pdf_in / (g * pdf_in + (1 - g) * pdf_out)
-        g = float(np.clip(p_in.mean(), 1e-6, 1 - 1e-6))
-    return float(-np.sum(np.log(g * pdf_in + (1 - g) * pdf_out)))
+        g = np.clip(p_in.mean(axis=1, keepdims=True), 1e-6, 1 - 1e-6)
+    return -np.sum(np.log(g * pdf_in + (1 - g) * pdf_out), axis=1)
 
 
 def mlesac_cylinder(points: np.ndarray, centroids: np.ndarray, normals: np.ndarray, sigma: float,
-                    rng: np.random.Generator, iterations: int = 300,
+                    rng: np.random.Generator, iterations: int = 300, batch: int = 32,
                     first_axis: np.ndarray | None = None) -> CylinderFit | None:
-    """Best cylinder hypothesis from voxel (centroid, normal) pairs, scored on ``points``; None if none."""
+    """Best cylinder hypothesis from voxel (centroid, normal) pairs, scored on ``points``; None if none.
+
+    Hypotheses are drawn and scored in vectorised batches; sampling stops early, as in RANSAC, once a pair of
+    inliers has been drawn with 99 % probability given the best hypothesis' inlier share."""
     m = len(centroids)
     if m < 2:
         return None
     spread = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) + 1e-9
-    best, best_cost = None, np.inf
-    for _ in range(iterations):
-        i, j = rng.choice(m, 2, replace=False)
+    best, best_cost, needed, drawn = None, np.inf, iterations, 0
+    while drawn < min(iterations, needed):
+        i = rng.integers(0, m, batch)
+        j = (i + rng.integers(1, m, batch)) % m
+        drawn += batch
         if first_axis is not None:
-            axis = np.asarray(first_axis, dtype=np.float64)
+            axis = np.tile(np.asarray(first_axis, dtype=np.float64), (batch, 1))
         else:
             axis = np.cross(normals[i], normals[j])
-            nrm = np.linalg.norm(axis)
-            if nrm < 0.05:  # near-parallel normals define no axis
-                continue
-            axis = axis / nrm
-        e1, e2 = orthonormal_basis(axis)
-        basis = np.vstack([e1, e2])
-        p1, p2 = basis @ centroids[i], basis @ centroids[j]
-        d1, d2 = basis @ normals[i], basis @ normals[j]
-        A = np.column_stack([d1, -d2])
-        if abs(np.linalg.det(A)) < 1e-6:
+        nrm = np.linalg.norm(axis, axis=1)
+        ok = nrm >= 0.05  # near-parallel normals define no axis
+        if not ok.any():
             continue
-        t = np.linalg.solve(A, p2 - p1)
-        c2 = p1 + t[0] * d1
-        radius = 0.5 * (np.linalg.norm(c2 - p1) + np.linalg.norm(c2 - p2))
-        if not np.isfinite(radius) or radius <= 0 or radius > spread * 20:
+        i, j, axis = i[ok], j[ok], axis[ok] / nrm[ok, None]
+        # project both voxels on the plane ⊥ axis and intersect their normal lines there
+        c1 = centroids[i] - np.einsum("ij,ij->i", centroids[i], axis)[:, None] * axis
+        c2 = centroids[j] - np.einsum("ij,ij->i", centroids[j], axis)[:, None] * axis
+        d1 = normals[i] - np.einsum("ij,ij->i", normals[i], axis)[:, None] * axis
+        d2 = normals[j] - np.einsum("ij,ij->i", normals[j], axis)[:, None] * axis
+        # c1 + t·d1 = c2 + u·d2 (least squares in 3-D, exact in the plane)
+        a11 = np.einsum("ij,ij->i", d1, d1)
+        a12 = -np.einsum("ij,ij->i", d1, d2)
+        a22 = np.einsum("ij,ij->i", d2, d2)
+        r = c2 - c1
+        b1, b2 = np.einsum("ij,ij->i", d1, r), -np.einsum("ij,ij->i", d2, r)
+        det = a11 * a22 - a12 * a12
+        good = np.abs(det) > 1e-9
+        if not good.any():
             continue
-        center = c2 @ basis
-        res = axis_distances(points, center, axis) - radius
+        t = np.where(good, (b1 * a22 - a12 * b2) / np.where(good, det, 1), 0)
+        center = c1 + t[:, None] * d1
+        radius = np.linalg.norm(center - c1, axis=1)
+        good &= np.isfinite(radius) & (radius > 0) & (radius <= spread * 20)
+        if not good.any():
+            continue
+        axis, center, radius = axis[good], center[good], radius[good]
+        d = points[None, :, :] - center[:, None, :]
+        along = np.einsum("hnk,hk->hn", d, axis)
+        dist = np.sqrt(np.maximum(np.einsum("hnk,hnk->hn", d, d) - along ** 2, 0.0))
+        res = dist - radius[:, None]
         cost = mlesac_cost(res, sigma, spread)
-        if cost < best_cost:
-            best_cost, best = cost, (axis, center, radius)
+        k = int(np.argmin(cost))
+        if cost[k] < best_cost:
+            best_cost, best = cost[k], (axis[k], center[k], float(radius[k]))
+            w = float(np.mean(np.abs(res[k]) <= 3 * sigma))
+            if w > 0:
+                needed = int(np.ceil(np.log(0.01) / np.log(max(1e-12, 1 - w * w)))) if w < 1 else batch
     if best is None:
         return None
     axis, center, radius = best
@@ -94,6 +118,13 @@ def mlesac_cylinder(points: np.ndarray, centroids: np.ndarray, normals: np.ndarr
 def _robust_scale(residuals: np.ndarray) -> float:
     """1.4826·MAD: the inliers' σ when most residuals are inliers."""
     return float(1.4826 * np.median(np.abs(residuals - np.median(residuals))))
+
+
+def _voxel_positions(grid: VoxelGrid, voxels: np.ndarray) -> np.ndarray:
+    """Positions in ``grid.order`` of all points of ``voxels`` (vectorised CSR expansion)."""
+    counts = grid.counts[voxels]
+    first = np.cumsum(counts) - counts
+    return np.arange(int(counts.sum())) - np.repeat(first - grid.offsets[voxels], counts)
 
 
 def irs_first_guess(points: np.ndarray, irs: np.ndarray, sigma: float) -> tuple:
@@ -177,7 +208,7 @@ def detect_cylinders(points: np.ndarray, grid: VoxelGrid, fits: LocalFits, curve
         for _ in range(max_per_component):
             if free[remaining].sum() < min_points or len(remaining) < 2:
                 break
-            pidx = np.concatenate([grid.points_of(v) for v in remaining])
+            pidx = grid.order[_voxel_positions(grid, remaining)]
             pidx = pidx[available[pidx]]
             pts = points[pidx]
             sub = pts[:: max(1, len(pts) // 3000)]

@@ -151,12 +151,22 @@ def refit(points: np.ndarray, labels: np.ndarray, surfaces: list) -> list:
     return out
 
 
+def voxel_label_counts(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> tuple:
+    """(keys voxel·n_surfaces + label, counts) of the labelled points, sorted by key: a bincount when the key
+    space is small (O(N)), else a sort."""
+    ok = labels >= 0
+    key = grid.point_voxel[ok].astype(np.int64) * n_surfaces + labels[ok]
+    space = len(grid.keys) * max(n_surfaces, 1)
+    if space <= 64_000_000:
+        counts = np.bincount(key, minlength=space)
+        uniq = np.flatnonzero(counts)
+        return uniq, counts[uniq]
+    return np.unique(key, return_counts=True)
+
+
 def _touching_pairs(labels: np.ndarray, grid: VoxelGrid, n_surfaces: int) -> set:
     """Pairs of surface labels whose points share a voxel or lie in 26-adjacent voxels."""
-    ok = labels >= 0
-    pv = grid.point_voxel[ok].astype(np.int64)
-    pl = labels[ok].astype(np.int64)
-    key = np.unique(pv * n_surfaces + pl)
+    key, _ = voxel_label_counts(grid, labels, n_surfaces)
     vox, lab = key // n_surfaces, key % n_surfaces
     pairs = set()
     # same voxel

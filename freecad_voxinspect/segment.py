@@ -20,7 +20,7 @@ from freecad_voxinspect.cylinders import detect_cylinders
 from freecad_voxinspect.errors import SegmentationError
 from freecad_voxinspect.localfit import local_fits
 from freecad_voxinspect.progress import ProgressFn, null_progress
-from freecad_voxinspect.refine import Surface, assign_points, merge_surfaces, refit
+from freecad_voxinspect.refine import Surface, assign_points, merge_surfaces, refit, voxel_label_counts
 from freecad_voxinspect.threshold import Threshold, iterative_threshold
 from freecad_voxinspect.voxel import VoxelGrid, parse_voxels, stable_order, voxelize
 
@@ -206,9 +206,7 @@ def _refine_irs(irs: np.ndarray, clusters: list) -> np.ndarray:
 
 def _majority_owner(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> np.ndarray:
     """Per occupied voxel, the label most of its assigned points carry (-1 if none)."""
-    ok = labels >= 0
-    key = grid.point_voxel[ok].astype(np.int64) * n_surfaces + labels[ok]
-    uniq, counts = np.unique(key, return_counts=True)
+    uniq, counts = voxel_label_counts(grid, labels, n_surfaces)
     vox, lab = uniq // n_surfaces, uniq % n_surfaces
     order = np.lexsort((-counts, vox))
     vox, lab = vox[order], lab[order]
