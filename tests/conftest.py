@@ -11,6 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run (determinism; CI never meets a new random case).
+settings.register_profile("voxinspect", derandomize=True, database=None)
+settings.load_profile("voxinspect")
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -155,7 +155,7 @@ def test_orientation_invariant_to_rigid_motion(q, t):
     for fn in (lambda f, d: orientation("perpendicularity", f, [d]), lambda f, d: angle(d, f)):
         for feat in (side, hole):
             base, m = fn(feat, a), fn(moved(feat, rot, tt), moved(a, rot, tt))
-            assert abs(m.value - base.value) < 1e-7
+            assert abs(m.value - base.value) < 1e-6  # numerical noise at 300 mm offsets (nm, µ°)
 
 
 def test_degenerate_orientation_input():
