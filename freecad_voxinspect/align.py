@@ -338,6 +338,13 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
     coarse = SurfaceSamples(np.ascontiguousarray(samples.points[::step]), np.ascontiguousarray(samples.normals[::step]),
                             samples.face[::step])
     coarse_spacing = spacing * np.sqrt(step)
+    quick = source[:: max(1, len(source) // 5000)]  # candidates are told apart on 5 000 points
+
+    def evaluate(T, pts):
+        res, dist = residuals(pts, samples, T, tree)
+        ok = (np.abs(res) <= inlier) & (dist <= 3 * spacing + inlier)
+        return float(ok.mean()), (float(np.sqrt(np.mean(res[ok] ** 2))) if ok.any() else float("inf"))
+
     results, seen = [], []
     for score, R, t in scored:
         if len(results) >= top or score <= 0:
@@ -347,16 +354,19 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         seen.append((R, t))
         init = np.eye(4)
         init[:3, :3], init[:3, 3] = R, t
-        T = _icp(source, coarse, init, (3 * tol, tol, 0.1, max(0.03, 2 * coarse_spacing)))
-        res, dist = residuals(source, samples, T, tree)
-        ok = (np.abs(res) <= inlier) & (dist <= 3 * spacing + inlier)
-        fitness = float(ok.mean())
-        rms = float(np.sqrt(np.mean(res[ok] ** 2))) if ok.any() else float("inf")
-        results.append((fitness, -rms, score, T, rms))
+        T = _icp(quick, coarse, init, (3 * tol, tol, 0.1))
+        fitness, rms = evaluate(T, quick)
+        results.append([fitness, -rms, score, T, rms])
+    if results:
+        # only the winner is refined on the full subsample, at the final correspondence distance
+        results.sort(key=lambda r: (round(r[0], 2), r[2], r[1]), reverse=True)
+        best = results[0]
+        best[3] = _icp(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)))
+        best[0], best[4] = evaluate(best[3], source)
+        best[1] = -best[4]
     if not results:
         raise InspectionError("no pose of the scan matches the CAD: is it a scan of this part?")
-    results.sort(key=lambda r: (round(r[0], 3), r[2], r[1]), reverse=True)  # inliers, then toleranced faces
-    fitness, _, score, T, rms = results[0]
+    fitness, _, score, T, rms = results[0]  # most inliers, then most toleranced faces explained
     runner = results[1][0] if len(results) > 1 else 0.0
     notes = []
     ambiguous = len(results) > 1 and runner >= fitness - 0.01
