@@ -19,7 +19,7 @@ apt:
 	fi
 
 $(STAMP): requirements.txt pyproject.toml
-	@test -x $(PY) || /usr/bin/python3 -m venv --system-site-packages $(VENV)
+	@test -x $(VENV)/bin/pip || /usr/bin/python3 -m venv --system-site-packages --clear $(VENV)
 	@echo "$(NUMPY_PIN)" > $(VENV)/constraints.txt
 	$(VENV)/bin/pip install -q --disable-pip-version-check -c $(VENV)/constraints.txt -r requirements.txt
 	$(VENV)/bin/pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
