@@ -32,10 +32,10 @@ test: setup
 	$(PY) -m pytest -q -p no:cacheprovider tests
 
 bench: setup
-	$(PY) bench/segment.py
-	$(PY) bench/inspect.py
-	$(PY) bench/plan.py
-	$(PY) bench/batch.py
+	nice -n 5 $(PY) bench/segment.py
+	nice -n 5 $(PY) bench/inspect.py
+	nice -n 5 $(PY) bench/plan.py
+	nice -n 5 $(PY) bench/batch.py
 
 install-workbench: setup
 	$(PY) -m freecad_voxinspect.install
