@@ -204,3 +204,21 @@ def test_every_result_is_json_ready():
                           allow_nan=False)
         assert json.loads(text)["n"] == m.points_used
         assert (m.value is None) == bool(m.reason), (kind, m.reason)
+
+
+def test_position_relative_to_a_datum_bore():
+    """A|B with B a bore ⊥ A (the common 'plane + hole' frame): the bore's axis fixes the origin across it,
+    so a hole measured 30 µm off its nominal distance from the bore gives Ø 60 µm wherever the part sits."""
+    rng = np.random.default_rng(11)
+    a = plane("Face1", rng, [15, 10, 0], [1, 0, 0], [0, -1, 0], 30, 20, 3000)
+    bore = hole("Face5", rng, [5, 10, 2.5], [5, 10, 2.5], 3, 5, 3000)
+    h = hole("Face9", rng, [20, 10, 2.5], [20.03, 10, 2.5], 2, 5, 4000)
+    m = position(h, [a, bore])
+    assert abs(m.value - 0.06) < 0.003, m
+    # the same scan 0.1 mm off in CAD coordinates: the bore datum takes the offset out
+    t = np.array([0.1, -0.07, 0.0])
+    m2 = position(with_points(h, h.points + t), [with_points(a, a.points + t), with_points(bore, bore.points + t)])
+    assert abs(m2.value - m.value) < 0.002
+    # a datum that is neither a plane nor a cylinder is still refused with a reason
+    cone = FacePoints("Face7", "cone", {"axis": np.array([0, 0, 1.0])}, a.points)
+    assert position(h, [a, cone]).value is None

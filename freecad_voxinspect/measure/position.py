@@ -60,42 +60,77 @@ def _fallback_axis(n_a: np.ndarray) -> np.ndarray:
     return np.eye(3)[int(np.argmin(np.abs(n_a)))]
 
 
-def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
-    """DRF from up to three planar datums (FacePoints, in precedence order), measured from their points or
-    nominal from their parameters."""
-    if not datums:
-        raise Degenerate("a datum reference frame needs at least one datum")
-    planes = []
-    for dat in datums[:3]:
-        if dat.kind != "plane":
-            raise Degenerate(f"datum {dat.name} is a {dat.kind}: only planar datums are supported in a DRF yet")
+def _datum_feature(dat: FacePoints, measured: bool) -> tuple:
+    """(kind, direction, location points (k,3), offset σ, tilt σ) of one datum: a plane (normal) or a cylinder
+    (its axis: a datum axis fixes a direction and the two locations across it)."""
+    if dat.kind == "plane":
         n0 = unit(dat.params["normal"])
         if measured:
             s = plane_surface(as_points(dat, 3, "a datum plane"), n0, dat.name)
-            planes.append((s.fit.normal, s.points, mean_u(s.fit.sigma, s.fit.n), float(np.max(s.fit.tilt_u))))
-        else:
-            planes.append((n0, np.asarray(dat.params["point"], float)[None, :], 0.0, 0.0))
-    fallback = _fallback_axis(unit(datums[0].params["normal"]))
-    d1 = planes[0][0]
-    if len(planes) > 1:
-        nb = planes[1][0]
-        if abs(np.dot(nb, d1)) > 1 - 1e-6:
-            raise Degenerate(f"datum {datums[1].name} is parallel to {datums[0].name}: it cannot be secondary")
-        d2 = unit(nb - d1 * np.dot(nb, d1))
-    else:
-        d2 = unit(fallback - d1 * np.dot(fallback, d1))
+            return "plane", s.fit.normal, s.points, mean_u(s.fit.sigma, s.fit.n), float(np.max(s.fit.tilt_u))
+        return "plane", n0, np.asarray(dat.params["point"], float)[None, :], 0.0, 0.0
+    if dat.kind == "cylinder":
+        a0 = unit(dat.params["axis"])
+        if measured:
+            cy = cylinder_surface(as_points(dat, 6, "a datum cylinder"), dat.params, dat.name).fit
+            axis = unit(cy.axis) * (1.0 if np.dot(cy.axis, a0) >= 0 else -1.0)
+            return "cylinder", axis, np.asarray(cy.center, float)[None, :], cy.lateral_u, cy.tilt_u
+        return "cylinder", a0, np.asarray(dat.params["center"], float)[None, :], 0.0, 0.0
+    raise Degenerate(f"datum {dat.name} is a {dat.kind}: only planar and cylindrical datums are supported")
+
+
+def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
+    """DRF from up to three datums (FacePoints, in precedence order) — planes and/or cylinder axes — measured
+    from their points or nominal from their parameters.
+
+    Directions: the primary's normal/axis; the secondary's normal/axis orthogonalised (a secondary axis
+    parallel to the primary, e.g. a bore in datum plane A, fixes no direction: the tertiary does, else a CAD
+    axis). Origin: least squares over every location the datums fix (a plane its offset, an axis the two
+    coordinates across it); a coordinate no datum fixes keeps the nominal (CAD) value, identically in the
+    measured and the nominal frame."""
+    if not datums:
+        raise Degenerate("a datum reference frame needs at least one datum")
+    feats = [_datum_feature(d, measured) for d in datums[:3]]
+    d1 = unit(feats[0][1])
+    d2 = None
+    for k, f in enumerate(feats[1:], start=1):
+        v = f[1] - d1 * np.dot(f[1], d1)
+        if np.linalg.norm(v) > 1e-3:
+            d2 = unit(v)
+            break
+        if f[0] == "plane":
+            raise Degenerate(f"datum {datums[k].name} is parallel to {datums[0].name}: it cannot be secondary")
+    if d2 is None and len(feats) > 2 and feats[1][0] == "cylinder" and feats[2][0] == "cylinder":
+        v = feats[2][2][0] - feats[1][2][0]  # two parallel axes: the line joining them
+        v = v - d1 * np.dot(v, d1)
+        if np.linalg.norm(v) > 1e-6:
+            d2 = unit(v)
+    if d2 is None:
+        fb = _fallback_axis(unit(datums[0].params.get("normal", datums[0].params.get("axis"))))
+        d2 = unit(fb - d1 * np.dot(fb, d1))
     d3 = np.cross(d1, d2)
-    if len(planes) > 2:
-        if abs(np.dot(planes[2][0], d3)) < 1e-6:
+    if len(feats) > 2 and feats[2][0] == "plane":
+        if abs(np.dot(feats[2][1], d3)) < 1e-6 and abs(np.dot(feats[2][1], d2)) < 1e-6:
             raise Degenerate(f"datum {datums[2].name} does not constrain a third direction")
-        if np.dot(planes[2][0], d3) < 0:
+        if np.dot(feats[2][1], d3) < 0:
             d3 = -d3
     rot = np.array([d1, d2, d3])
-    rhs = np.zeros(3)
-    for k, (_, pts, _, _) in enumerate(planes):
-        rhs[k] = float(np.mean(pts @ rot[k]))
-    origin = np.linalg.solve(rot, rhs)
-    return DatumFrame(rot, origin, tuple(d.name for d in datums[:3]), tuple(p[2] for p in planes), planes[0][3])
+    rows, rhs = [], []
+    for kind, direction, pts, _, _ in feats:
+        if kind == "plane":  # locates the origin along the DRF axis it defines (the one its normal is closest to)
+            e = rot[int(np.argmax(np.abs(rot @ direction)))]
+            rows.append(e)
+            rhs.append(float(np.mean(pts @ e)))
+        else:
+            for e in rot:
+                if abs(np.dot(e, direction)) < 0.999:
+                    e_perp = unit(e - direction * np.dot(e, direction))
+                    rows.append(e_perp)
+                    rhs.append(float(pts[0] @ e_perp))
+    # minimum-norm least squares: a coordinate no datum fixes stays at the CAD origin's, in both frames
+    origin, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
+    offsets = tuple(f[3] for f in feats)
+    return DatumFrame(rot, origin, tuple(d.name for d in datums[:3]), offsets, feats[0][4])
 
 
 def _point_line(p: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -105,7 +140,8 @@ def _point_line(p: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 @guarded
 def position(feature: FacePoints, datums: list, instrument: float = INSTRUMENT_U) -> Measurement:
-    """Position (mm, diameter of the zone for an axis, width for a plane) relative to planar datums."""
+    """Position (mm, diameter of the zone for an axis, width for a plane) relative to a datum reference frame of
+    planes and/or cylinder axes."""
     drf_m = datum_frame(datums, measured=True)
     drf_n = datum_frame(datums, measured=False)
     offs = list(drf_m.offset_u[1:]) + [0.0] * (2 - len(drf_m.offset_u[1:]))
