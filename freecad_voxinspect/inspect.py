@@ -218,15 +218,43 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
     return result
 
 
+def _read_plan(cad_path, plan_path):
+    """The plan without re-reading the CAD: a protocol or plan.json as written (faces the CAD lacks are reported
+    per characteristic by ``measure_plan``, not fatal); without ``plan_path`` the CAD's own PMI / plan group."""
+    from freecad_voxinspect.plan import load_plan
+    from freecad_voxinspect.plan.model import Plan
+
+    if plan_path is None:
+        return load_plan(cad_path, None)
+    pp = Path(plan_path)
+    if not pp.is_file():
+        from freecad_voxinspect.errors import InputError
+
+        raise InputError("no such plan file", path=plan_path)
+    suffix = pp.suffix.lower()
+    if suffix == ".json":
+        return Plan.read(pp)
+    if suffix in (".csv", ".txt", ".xlsx", ".xlsm"):
+        from freecad_voxinspect.plan.protocol import read_protocol
+
+        return read_protocol(pp)
+    return load_plan(cad_path, plan_path)
+
+
 def inspect_files(cad_path, scan_path, plan_path=None, *, seed: int = 0, progress: ProgressFn = null_progress,
                   **options) -> dict:
     """File-level entry (CLI, batch): read the CAD (through the FreeCAD shell), the scan and the plan."""
     from freecad_voxinspect.cloud import read_cloud
     from freecad_voxinspect.freecad.shapes import load_nominal
-    from freecad_voxinspect.plan import load_plan
+    from freecad_voxinspect.plan.model import face_range_text, unknown_faces
 
     nominal = load_nominal(cad_path)
-    plan = load_plan(cad_path, plan_path)  # unknown faces are reported per characteristic, not fatal
+    plan = _read_plan(cad_path, plan_path)
     points = read_cloud(scan_path)
-    return inspect(nominal, points, plan, seed=seed, scan_name=str(scan_path), part_name=Path(cad_path).stem,
-                   progress=progress, **options)
+    result = inspect(nominal, points, plan, seed=seed, scan_name=str(scan_path), part_name=Path(cad_path).stem,
+                     progress=progress, **options)
+    bad = unknown_faces(plan.faces(), nominal.face_names)
+    if bad:
+        result["warnings"].append(f"the plan names face(s) {', '.join(bad)} that {Path(cad_path).name} does not "
+                                  f"have (valid: {face_range_text(nominal.face_names)}): not measured")
+    return result
