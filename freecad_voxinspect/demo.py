@@ -83,8 +83,13 @@ def main():
         Gui.activateWorkbench("VoxInspectWorkbench")
         doc = App.openDocument(JOB["fcstd"])
         from freecad_voxinspect.freecad import api, document
+        from freecad_voxinspect.freecad import preferences, viewproviders
+        colors = preferences.verdict_colors()
         for g in document.result_groups(doc):
             document.apply_face_colors(g)
+            for r in document.results_of(g):  # annotations of a headless-written document get their colours
+                if r.Annotation is not None and r.Annotation.ViewObject is not None:
+                    viewproviders.style_annotation(r.Annotation.ViewObject, colors[r.Verdict])
         for obj in doc.Objects:  # the faces' verdict colours are the picture: hide the (deviation) point clouds
             if obj.TypeId.startswith("Points::") and obj.ViewObject is not None:
                 obj.ViewObject.Visibility = False
