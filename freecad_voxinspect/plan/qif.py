@@ -70,8 +70,10 @@ def _unit(v) -> list:
 
 
 class _Ids:
-    def __init__(self):
-        self.n = 0
+    """QIF ids: positive integers unique in the document, from ``start``."""
+
+    def __init__(self, start: int = 1):
+        self.n = start - 1
 
     def __call__(self) -> int:
         self.n += 1
@@ -124,15 +126,13 @@ def _datum_el(parent, tag: str, def_id: int, mods) -> None:
     return el
 
 
-def plan_document(plan: Plan, nominal=None, *, created: str | None = None,
-                  standard: tuple = ("ISO", "1101", "2017")) -> etree._ElementTree:
-    """The QIF 3.0 ``QIFDocument`` of ``plan`` (faces typed from ``nominal`` if given); ``standard`` =
-    (organisation, designator, year) of the tolerancing standard, e.g. ``("ASME", "Y14.5", "2009")``."""
+def document_root(key: str, created: str | None = None, standard: tuple = ("ISO", "1101", "2017")) -> tuple:
+    """A ``QIFDocument`` with what every voxinspect QIF file starts with — QPId (a UUID from ``key``), version,
+    header, the tolerancing standard and mm/degree units. Returns (root, id generator, standard id)."""
     ids = _Ids()
     root = etree.Element(_q("QIFDocument"), nsmap={None: QIF_NS, "xsi": XSI_NS})
     root.set("versionQIF", "3.0.0")
-    key = plan.to_json(indent=None)
-    _sub(root, "QPId", str(uuid.uuid5(uuid.NAMESPACE_URL, "voxinspect-plan:" + key)))
+    _sub(root, "QPId", str(uuid.uuid5(uuid.NAMESPACE_URL, key)))
     if created:
         _sub(_sub(root, "Version"), "TimeCreated", created)
     app = _sub(_sub(root, "Header"), "Application")
@@ -152,7 +152,15 @@ def plan_document(plan: Plan, nominal=None, *, created: str | None = None,
     _sub(lin, "SIUnitName", "meter")
     _sub(lin, "UnitName", "mm")
     _sub(_sub(lin, "UnitConversion"), "Factor", "0.001")
+    return root, ids, std_id
 
+
+def plan_document(plan: Plan, nominal=None, *, created: str | None = None,
+                  standard: tuple = ("ISO", "1101", "2017")) -> etree._ElementTree:
+    """The QIF 3.0 ``QIFDocument`` of ``plan`` (faces typed from ``nominal`` if given); ``standard`` =
+    (organisation, designator, year) of the tolerancing standard, e.g. ``("ASME", "Y14.5", "2009")``."""
+    key = plan.to_json(indent=None)
+    root, ids, std_id = document_root("voxinspect-plan:" + key, created, standard)
     # datums: every label named by the plan (defined datums first, then labels only used in frames)
     labels = [d.label for d in plan.datums]
     for c in plan.characteristics:

@@ -17,68 +17,18 @@ Validation (:func:`validate_qif`) is the plan's: the QIF 3.0 XSD set loaded offl
 from __future__ import annotations
 
 import datetime as _dt
-import uuid
 from pathlib import Path
 from typing import Sequence
 
 from lxml import etree
 
 from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.plan.qif import QIF_KINDS, _Ids, _num, _q, _sub, document_root
 from freecad_voxinspect.report.summary import GEOMETRIC, Measurement, Summary
 
-QIF_NS = "http://qifstandards.org/xsd/qif3"
-XSI_NS = "http://www.w3.org/2001/XMLSchema-instance"
 _AFTER_RESULTS = ("Statistics", "ManufacturingProcessTraceabilities", "Rules", "UserDataXML", "Signature")
 STATUS = {"accept": "PASS", "reject": "FAIL", "undecided": "INDETERMINATE", "not measured": "NOT_ANALYZED"}
-
-# our characteristic name → (QIF element stem, family)
-KINDS = {
-    "distance": ("DistanceBetween", "linear"),
-    "diameter": ("Diameter", "linear"),
-    "radius": ("Radius", "linear"),
-    "angle": ("AngleBetween", "angular"),
-    "flatness": ("Flatness", "form"),
-    "straightness": ("Straightness", "form"),
-    "roundness": ("Circularity", "form"),
-    "cylindricity": ("Cylindricity", "form"),
-    "parallelism": ("Parallelism", "orientation"),
-    "perpendicularity": ("Perpendicularity", "orientation"),
-    "angularity": ("Angularity", "orientation"),
-    "position": ("Position", "position"),
-    "concentricity": ("Concentricity", "location"),
-    "symmetry": ("Symmetry", "location"),
-    "circular_runout": ("CircularRunout", "runout"),
-    "total_runout": ("TotalRunout", "runout"),
-    "line_profile": ("LineProfile", "profile"),
-    "surface_profile": ("SurfaceProfile", "profile"),
-}
-
-
-def _q(tag: str) -> str:
-    return f"{{{QIF_NS}}}{tag}"
-
-
-def _sub(parent, tag: str, text=None, **attrs):
-    el = etree.SubElement(parent, _q(tag), {k: str(v) for k, v in attrs.items()})
-    if text is not None:
-        el.text = text if isinstance(text, str) else _num(text)
-    return el
-
-
-def _num(x: float) -> str:
-    return repr(float(x))
-
-
-class _Ids:
-    """QIF ids: positive integers unique in the document."""
-
-    def __init__(self, start: int = 1):
-        self.next = start
-
-    def __call__(self) -> int:
-        n = self.next
-        self.next += 1
-        return n
+KINDS = QIF_KINDS  # our characteristic name → (QIF element stem, family), shared with the plan export
 
 
 def _ids(parent, tag: str, ids: Sequence[int]):
@@ -224,30 +174,8 @@ def results_document(summary: Summary, plan_document=None, *, date: str | None =
         ids = _Ids(_max_id(root) + 1)
         mapped = _plan_items(root)
     else:
-        root = etree.Element(_q("QIFDocument"), nsmap={None: QIF_NS, "xsi": XSI_NS})
-        root.set("versionQIF", "3.0.0")
-        ids = _Ids(1)
         key = f"voxinspect:{summary.part}:{mould}:{created}:{','.join(summary.cavities)}"
-        _sub(root, "QPId", str(uuid.uuid5(uuid.NAMESPACE_URL, key)))
-        ver = _sub(root, "Version")
-        _sub(ver, "TimeCreated", _xsd_datetime(created))
-        app = _sub(_sub(root, "Header"), "Application")
-        _sub(app, "Name", "voxinspect")
-        _sub(app, "Organization", "voxinspect (FreeCAD workbench)")
-        std_id = ids()
-        std = _sub(_sub(root, "StandardsDefinitions", n=1), "Standard", id=std_id)
-        _sub(_sub(std, "Organization"), "StandardsOrganizationEnum", "ISO")
-        _sub(std, "Designator", "1101")
-        _sub(std, "Year", "2017")
-        units = _sub(_sub(root, "FileUnits"), "PrimaryUnits")
-        ang = _sub(units, "AngularUnit")
-        _sub(ang, "SIUnitName", "radian")
-        _sub(ang, "UnitName", "degree")
-        _sub(_sub(ang, "UnitConversion"), "Factor", "0.017453292519943295")
-        lin = _sub(units, "LinearUnit")
-        _sub(lin, "SIUnitName", "meter")
-        _sub(lin, "UnitName", "mm")
-        _sub(_sub(lin, "UnitConversion"), "Factor", "0.001")
+        root, ids, std_id = document_root(key, _xsd_datetime(created))
         drf_id = ids()
         drfs = _sub(root, "DatumReferenceFrames", n=1)
         _sub(drfs, "DatumReferenceFrame", id=drf_id)
@@ -291,7 +219,7 @@ def results_document(summary: Summary, plan_document=None, *, date: str | None =
         _attributes(ac, {"cavity": cavity, "mould": mould})
         _sub(ac, "SerialNumber", cavity)
         _sub(_sub(ac, "Status"), "InspectionStatusEnum", _cavity_status(summary, cavity))
-    root.set("idMax", str(ids.next - 1))
+    root.set("idMax", str(ids.n))
     return etree.ElementTree(root)
 
 
