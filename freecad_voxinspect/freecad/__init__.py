@@ -28,3 +28,20 @@ def import_freecad():
     import FreeCAD
 
     return FreeCAD
+
+
+class Stateless:
+    """Base of every proxy and view provider that keeps no Python state in the FCStd (FreeCAD 0.20 pickles
+    with ``__getstate__``, 1.x with ``dumps``): the objects' properties hold everything."""
+
+    def __getstate__(self):
+        return None
+
+    def __setstate__(self, state):
+        return None
+
+    def dumps(self):
+        return None
+
+    def loads(self, state):
+        return None

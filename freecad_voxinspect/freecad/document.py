@@ -20,7 +20,7 @@ import FreeCAD
 
 from freecad_voxinspect.decide import worst_verdict as _worst
 from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.freecad import preferences
+from freecad_voxinspect.freecad import Stateless, preferences
 from freecad_voxinspect.plan.model import is_geometric, normalise_characteristic
 
 RESULT_TYPE = "Result"
@@ -135,7 +135,7 @@ def flatten_methods(methods: dict, prefix: str = "") -> dict:
 
 
 # --------------------------------------------------------------------------------------------- proxies
-class ResultProxy:
+class ResultProxy(Stateless):
     """Proxy of a result object (one characteristic's measurement and verdict); no recompute logic."""
 
     Type = "VoxInspect::" + RESULT_TYPE
@@ -145,18 +145,6 @@ class ResultProxy:
 
     def execute(self, obj):
         pass
-
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
 
 
 class ResultGroupProxy(ResultProxy):

@@ -19,7 +19,7 @@ import json
 import math
 
 from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.freecad import Stateless, import_freecad
 from freecad_voxinspect.plan.model import Characteristic, Datum, DatumTarget, Plan, validate_against_faces
 
 GROUP_NAME = "InspectionPlan"
@@ -30,7 +30,7 @@ GROUP_TYPE = "InspectionPlan"
 NAN = float("nan")
 
 
-class PlanObjectProxy:
+class PlanObjectProxy(Stateless):
     """Proxy of a plan characteristic or datum: no recompute logic, no state."""
 
     Type = "VoxInspect::PlanObject"
@@ -44,18 +44,6 @@ class PlanObjectProxy:
 
     def onChanged(self, obj, prop):
         pass
-
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
 
 
 def _add(obj, kind: str, name: str, doc: str, value, group: str = "Inspection plan") -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from freecad_voxinspect.freecad import Stateless
+
 ICONS = Path(__file__).resolve().parents[2] / "resources" / "icons"
 
 
@@ -41,21 +43,7 @@ def select_and_zoom(result_obj) -> int:
     return count
 
 
-class _Stateless:
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
-
-
-class ViewProviderResult(_Stateless):
+class ViewProviderResult(Stateless):
     """Result object in the tree: icon by verdict; double-click selects and zooms to its faces."""
 
     def __init__(self, vobj):
@@ -80,7 +68,7 @@ class ViewProviderResult(_Stateless):
         pass
 
 
-class ViewProviderResultGroup(_Stateless):
+class ViewProviderResultGroup(Stateless):
     """Result group in the tree; double-click re-applies its face colours to the part."""
 
     def __init__(self, vobj):
