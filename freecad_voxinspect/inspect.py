@@ -57,6 +57,16 @@ def _finite_or_none(x):
     return None if x is None or (isinstance(x, float) and math.isinf(x)) else x
 
 
+def not_measured_entry(ch, reason: str = "") -> dict:
+    """The results.json entry of a characteristic before (or instead of) its measurement."""
+    lo, hi = absolute_limits(ch)
+    return {"id": ch.id, "characteristic": ch.characteristic, "features": list(ch.features),
+            "datums": list(ch.datums), "nominal": ch.nominal, "lower": ch.lower, "upper": ch.upper,
+            "lower_limit": _finite_or_none(lo), "upper_limit": _finite_or_none(hi), "value": None,
+            "uncertainty": None, "verdict": "not measured", "reason": reason, "methods": {}, "points_used": 0,
+            "label": ch.label}
+
+
 def _face_points(nominal: Nominal, name: str, matches: dict, cad_points: np.ndarray) -> FacePoints | None:
     face = nominal.face(name)
     m = matches.get(name)
@@ -88,11 +98,7 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
     for k, ch in enumerate(plan.characteristics):
         rng = np.random.default_rng([seed, k])
         lo, hi = absolute_limits(ch)
-        entry = {"id": ch.id, "characteristic": ch.characteristic, "features": list(ch.features),
-                 "datums": list(ch.datums), "nominal": ch.nominal, "lower": ch.lower, "upper": ch.upper,
-                 "lower_limit": _finite_or_none(lo), "upper_limit": _finite_or_none(hi),
-                 "value": None, "uncertainty": None, "verdict": "not measured", "reason": "", "methods": {},
-                 "points_used": 0, "label": ch.label}
+        entry = not_measured_entry(ch)
         missing = [f for f in ch.features if f not in names]
         feats, reasons = [], []
         for f in ch.features:
@@ -187,7 +193,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
         T = alignment.matrix
         cad_points = points @ T[:3, :3].T + T[:3, 3]
         band_used = band if band is not None else max(0.3, 5 * alignment.rms)
-        matches, cluster_face = match_faces(cad_points, nominal, samples, seg.labels, seg.clusters, band=band_used,
+        matches, cluster_face = match_faces(cad_points, nominal, samples, seg.clusters, band=band_used,
                                             edge_margin=edge_margin)
         for cj, name in zip(clusters_json, cluster_face):
             cj["face"] = name
@@ -199,14 +205,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
     else:
         for cj in clusters_json:
             cj["face"] = None
-        chars = []
-        for ch in (plan.characteristics if plan is not None else ()):
-            lo, hi = absolute_limits(ch)
-            chars.append({"id": ch.id, "characteristic": ch.characteristic, "features": list(ch.features),
-                          "datums": list(ch.datums), "nominal": ch.nominal, "lower": ch.lower, "upper": ch.upper,
-                          "lower_limit": _finite_or_none(lo), "upper_limit": _finite_or_none(hi), "value": None,
-                          "uncertainty": None, "verdict": "not measured", "reason": failure, "methods": {},
-                          "points_used": 0, "label": ch.label})
+        chars = [not_measured_entry(ch, failure) for ch in (plan.characteristics if plan is not None else ())]
     t = lap("measure", t)
     result["segmentation"] = {"voxels": list(seg.grid.shape), "noise_sigma": seg.sigma,
                               "clusters": len(seg.clusters), "timings": seg.timings}

@@ -99,7 +99,7 @@ def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -
     return keep
 
 
-def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples, labels: np.ndarray,
+def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
                 clusters, band: float = 0.3, edge_margin: float = 0.15, min_points: int = 20) -> tuple:
     """({face name: FaceMatch}, [face name or None per cluster]) for points already in CAD coordinates."""
     tree = cKDTree(samples.points)

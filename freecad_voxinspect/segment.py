@@ -128,13 +128,12 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     progress(0.4, "plane clustering")
     delta = 5.0 * sigma
     pc = cluster_planes(grid, fits, planar, eps=l2, delta=delta)
-    nvox_all = np.bincount(pc.voxel_label[pc.voxel_label >= 0], minlength=len(pc.count))
-    big = np.flatnonzero((pc.count >= min_points) & (nvox_all >= 3))  # a plane spans a few voxels at least
+    nvox = np.bincount(pc.voxel_label[pc.voxel_label >= 0], minlength=len(pc.count))
+    big = np.flatnonzero((pc.count >= min_points) & (nvox >= 3))  # a plane spans a few voxels at least
     irs = intrinsic_reference_system(pc.directions, pc.direction_population, fallback=points)
     t = lap("plane_clustering", t)
     progress(0.55, "cylinders")
     # Small plane clusters may be flat-looking strips of a cylinder: they compete with the cylinders below.
-    nvox = np.bincount(pc.voxel_label[pc.voxel_label >= 0], minlength=len(pc.count))
     solid = big[nvox[big] >= solid_voxels]
     owner = np.full(len(grid.keys), -1, dtype=np.int64)
     for new, old in enumerate(solid):
