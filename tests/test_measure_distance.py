@@ -8,29 +8,9 @@ from hypothesis import given, settings, strategies as st
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure.distance import distance
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U
+from rigid import moved, rotation
 
 SIGMA = 0.004
-
-
-def rotation(q) -> np.ndarray:
-    q = np.asarray(q, float)
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def moved(face: FacePoints, rot: np.ndarray, t: np.ndarray) -> FacePoints:
-    p = dict(face.params)
-    for key in ("normal", "axis"):
-        if key in p:
-            p[key] = rot @ p[key]
-    for key in ("point", "center"):
-        if key in p:
-            p[key] = rot @ p[key] + t
-    if "offset" in p:
-        p["offset"] = float(np.dot(p["normal"], p["point"]))
-    return FacePoints(face.name, face.kind, p, face.points @ rot.T + t)
 
 
 def rect_face(name, rng, center, e1, e2, l1, l2, n, sigma=SIGMA) -> FacePoints:

@@ -11,27 +11,10 @@ from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure.form import cylindricity, flatness, roundness, straightness
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U
 from freecad_voxinspect.measure.zone import plane_zone
+from rigid import moved, rotation
 
 SIGMA = 0.004
 LU, LV = 25.0, 10.0
-
-
-def rotation(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def moved(face: FacePoints, rot, t) -> FacePoints:
-    p = dict(face.params)
-    for key in ("normal", "axis"):
-        if key in p:
-            p[key] = rot @ p[key]
-    for key in ("point", "center"):
-        if key in p:
-            p[key] = rot @ p[key] + t
-    return FacePoints(face.name, face.kind, p, face.points @ rot.T + t)
 
 
 def warped_face(rng, warp, n=6000, sigma=SIGMA) -> FacePoints:

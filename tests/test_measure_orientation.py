@@ -8,33 +8,9 @@ from hypothesis import given, settings, strategies as st
 
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure.orientation import angle, orientation
+from rigid import axis_rotation, moved, rotation
 
 SIGMA = 0.004
-
-
-def rotation(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def axis_rotation(axis, deg) -> np.ndarray:
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    t = np.radians(deg)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
-
-
-def moved(face: FacePoints, rot, t) -> FacePoints:
-    p = dict(face.params)
-    for key in ("normal", "axis"):
-        if key in p:
-            p[key] = rot @ p[key]
-    for key in ("point", "center"):
-        if key in p:
-            p[key] = rot @ p[key] + t
-    return FacePoints(face.name, face.kind, p, face.points @ rot.T + t)
 
 
 def rect(name, rng, center, e1, e2, l1, l2, n, actual=None, sigma=SIGMA) -> FacePoints:

@@ -8,37 +8,13 @@ from hypothesis import given, settings, strategies as st
 
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure.position import coaxiality, datum_frame, position, runout
+from rigid import axis_rotation, moved, rotation
 
 SIGMA = 0.004
 
 
-def rotation(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def axis_rotation(axis, deg) -> np.ndarray:
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    t = np.radians(deg)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
-
-
 def with_points(face: FacePoints, pts) -> FacePoints:
     return FacePoints(face.name, face.kind, face.params, pts)
-
-
-def moved_all(face: FacePoints, rot, t) -> FacePoints:
-    p = dict(face.params)
-    for key in ("normal", "axis"):
-        if key in p:
-            p[key] = rot @ p[key]
-    for key in ("point", "center"):
-        if key in p:
-            p[key] = rot @ p[key] + t
-    return FacePoints(face.name, face.kind, p, face.points @ rot.T + t)
 
 
 def plane(name, rng, center, e1, e2, l1, l2, n, shift=0.0) -> FacePoints:
@@ -117,7 +93,7 @@ def test_position_invariant_to_rigid_motion(q, t):
     h = hole("Face9", rng, [10, 6, 2.5], [10.01, 6.0, 2.5], 2, 5, 1500, tilt=axis_rotation([1, 0, 0], 0.1))
     rot, tt = rotation(q), np.array(t)
     base = position(h, list(dat.values()))
-    m = position(moved_all(h, rot, tt), [moved_all(d, rot, tt) for d in dat.values()])
+    m = position(moved(h, rot, tt), [moved(d, rot, tt) for d in dat.values()])
     assert abs(m.value - base.value) < 1e-7
     assert abs(m.uncertainty - base.uncertainty) < 1e-9
 
