@@ -24,6 +24,7 @@ from freecad_voxinspect.circles import lm_circle, lm_kasa
 from freecad_voxinspect.errors import VoxInspectError
 from freecad_voxinspect.fit import CylinderFit, axis_distances, fit_cylinder, orthonormal_basis
 from freecad_voxinspect.localfit import LocalFits
+from freecad_voxinspect.refine import merged_roots
 from freecad_voxinspect.voxel import VoxelGrid
 
 
@@ -251,24 +252,17 @@ def merge_coaxial(cylinders: list, grid: VoxelGrid, eps_radius: float = 0.02, ma
     pairs = grid.adjacency(np.flatnonzero(owner >= 0))
     a, b = owner[pairs[:, 0]], owner[pairs[:, 1]]
     touching = {(min(x, y), max(x, y)) for x, y in zip(a.tolist(), b.tolist()) if x != y}
-    parent = list(range(n))
-
-    def find(x):
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
+    merges = []
     for i, j in touching:
         ci, cj = cylinders[i], cylinders[j]
         same_r = abs(ci.radius - cj.radius) / cj.radius < eps_radius
         angle = np.degrees(np.arccos(min(1.0, abs(float(ci.axis @ cj.axis)))))
         off = axis_distances(cj.center[None, :], ci.center, ci.axis)[0]
         if same_r and angle <= max_angle_deg and off <= max(0.02 * ci.radius, 0.01):
-            parent[find(i)] = find(j)
+            merges.append((j, i))
     groups = {}
-    for i in range(n):
-        groups.setdefault(find(i), []).append(i)
+    for i, root in enumerate(merged_roots(n, merges)):
+        groups.setdefault(root, []).append(i)
     merged = []
     for members in groups.values():
         base = max(members, key=lambda k: len(cylinders[k].voxels))

@@ -195,13 +195,9 @@ def _touching_pairs(labels: np.ndarray, grid: VoxelGrid, n_surfaces: int) -> set
     return pairs
 
 
-def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surfaces: list, sigma: float,
-                   l2: float) -> tuple:
-    """Merge clusters that are one face: touching coplanar planes (a ring split at its corners) and cylinders
-    with coincident axes and equal radius (eq 3.9), e.g. a bore seen from both ends with its middle hidden."""
-    n = len(surfaces)
-    if n < 2:
-        return labels, surfaces
+def merged_roots(n: int, merges) -> list:
+    """Union–find over ``n`` items: for every (keep, absorb) pair the absorbed item's group joins the kept one's;
+    returns each item's group root."""
     parent = list(range(n))
 
     def find(x):
@@ -210,6 +206,18 @@ def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surf
             x = parent[x]
         return x
 
+    for keep, absorb in merges:
+        parent[find(absorb)] = find(keep)
+    return [find(i) for i in range(n)]
+
+
+def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surfaces: list, sigma: float,
+                   l2: float) -> tuple:
+    """Merge clusters that are one face: touching coplanar planes (a ring split at its corners) and cylinders
+    with coincident axes and equal radius (eq 3.9), e.g. a bore seen from both ends with its middle hidden."""
+    n = len(surfaces)
+    if n < 2:
+        return labels, surfaces
     touching = _touching_pairs(labels, grid, n)
     sizes = np.bincount(labels[labels >= 0], minlength=n)
     cylinders = [i for i, x in enumerate(surfaces) if x.kind == "cylinder"]
@@ -217,6 +225,7 @@ def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surf
     candidates |= {(i, j) for a, i in enumerate(cylinders) for j in cylinders[a + 1:]}
     order = stable_order(labels.astype(np.int64) + 1)
     bounds = np.searchsorted(labels[order], np.arange(n + 1))
+    merges = []
     for i, j in sorted(candidates):
         si, sj = surfaces[i], surfaces[j]
         if si.kind == "plane":
@@ -234,8 +243,8 @@ def merge_surfaces(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid, surf
             coaxial = cosang >= np.cos(np.radians(0.5)) and off <= max(3 * sigma, 0.005 * si.radius)
             same = same_r and coaxial
         if same:
-            parent[find(j)] = find(i)
-    roots = [find(i) for i in range(n)]
+            merges.append((i, j))
+    roots = merged_roots(n, merges)
     if len(set(roots)) == n:
         return labels, surfaces
     mapping = np.array(roots + [-1], dtype=np.int32)
