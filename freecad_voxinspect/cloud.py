@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from freecad_voxinspect.arrays import bounds, finite_rows
 from freecad_voxinspect.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,7 @@ def read_cloud(path: str | os.PathLike, check: bool = True) -> np.ndarray:
     else:
         raise InputError(f"unknown point cloud type '{suffix}' (use one of {', '.join(CLOUD_SUFFIXES)})", path)
     points = np.asarray(points, dtype=np.float64)
-    finite = np.isfinite(points).all(axis=1)
+    finite = finite_rows(points)
     dropped = int(len(points) - finite.sum())
     if dropped:
         log.warning("%s: dropped %d row(s) with NaN/inf coordinates", path, dropped)
@@ -62,7 +63,8 @@ def check_cloud(points: np.ndarray, path: object = "cloud") -> None:
         raise InputError("the cloud is empty (no valid points)", path)
     if len(points) < 4:
         raise InputError(f"only {len(points)} point(s); a scan needs many more", path)
-    extent = points.max(axis=0) - points.min(axis=0)
+    lo, hi = bounds(points)
+    extent = hi - lo
     if not np.any(extent > 0):
         raise InputError("all points are equal", path)
     sample = points[:: max(1, len(points) // 20000)]

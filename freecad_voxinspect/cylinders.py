@@ -20,7 +20,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from freecad_voxinspect.circles import lm_circle, lm_kasa
+from freecad_voxinspect.circles import kasa, lm_circle, lm_kasa
 from freecad_voxinspect.errors import VoxInspectError
 from freecad_voxinspect.fit import CylinderFit, axis_distances, fit_cylinder, orthonormal_basis
 from freecad_voxinspect.localfit import LocalFits
@@ -128,29 +128,51 @@ def _voxel_positions(grid: VoxelGrid, voxels: np.ndarray) -> np.ndarray:
     return np.arange(int(counts.sum())) - np.repeat(first - grid.offsets[voxels], counts)
 
 
+def _robust_circle(xy: np.ndarray, sigma: float, fit_circle) -> object:
+    """A circle fit repeated twice on the points within 3 robust σ of the previous one (``fit_circle(xy, prev)``
+    with prev None the first time), so points of neighbouring faces in the same component do not bias it."""
+    circle = fit_circle(xy, None)
+    for _ in range(2):
+        res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
+        keep = np.abs(res - np.median(res)) <= max(3 * _robust_scale(res), 3 * sigma)
+        if keep.sum() < 12:
+            break
+        circle = fit_circle(xy[keep], circle)
+    return circle
+
+
 def irs_first_guess(points: np.ndarray, irs: np.ndarray, sigma: float) -> tuple:
     """(axis, centre, radius, robust σ) of the LM(Kasa) circle on the IRS projection with minimum variance.
 
-    Each projection is fitted twice more on its points within 3 robust σ, so points of neighbouring faces in
-    the same component do not bias the guess."""
-    best = None
+    The projections are ranked by a robust Kasa fit (algebraic, one small linear solve); the geometric LM(Kasa)
+    fit, ten times dearer, runs only on those within a factor 2 of the best, which is the right one: a wrong
+    projection of a cylinder is an ellipse or a band, whose circle residuals are far larger than the noise."""
+    ranked = []
     for k in range(3):
-        axis = irs[k]
         others = np.vstack([irs[(k + 1) % 3], irs[(k + 2) % 3]])
         xy = points @ others.T
         try:
-            circle = lm_kasa(xy)
-            for _ in range(2):
-                res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
-                keep = np.abs(res - np.median(res)) <= max(3 * _robust_scale(res), 3 * sigma)
-                if keep.sum() < 12:
-                    break
-                circle = lm_circle(xy[keep], circle.center, circle.radius)
+            circle = _robust_circle(xy, sigma, lambda q, prev: kasa(q))
+        except VoxInspectError:
+            continue
+        res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
+        ranked.append((_robust_scale(res), k, xy, others))
+    if not ranked:
+        return None
+    floor = min(r[0] for r in ranked)
+    best = None
+    for scale_kasa, k, xy, others in sorted(ranked, key=lambda r: r[0]):
+        if scale_kasa > 2 * max(floor, sigma):
+            break
+        try:
+            circle = _robust_circle(xy, sigma, lambda q, prev: lm_kasa(q) if prev is None
+                                    else lm_circle(q, prev.center, prev.radius))
         except VoxInspectError:
             continue
         res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
         scale = _robust_scale(res)
         if best is None or scale < best[3]:
+            axis = irs[k]
             center = circle.center @ others + (points.mean(axis=0) @ axis) * axis
             best = (axis, center, circle.radius, scale)
     return best
@@ -212,7 +234,7 @@ def detect_cylinders(points: np.ndarray, grid: VoxelGrid, fits: LocalFits, curve
             pidx = grid.order[_voxel_positions(grid, remaining)]
             pidx = pidx[available[pidx]]
             pts = points[pidx]
-            sub = pts[:: max(1, len(pts) // 3000)]
+            sub = pts[:: max(1, len(pts) // 1500)]
             candidate, method = None, "irs"
             guess = irs_first_guess(sub, irs, sigma)
             if guess is not None and guess[3] <= 2 * sigma:

@@ -34,26 +34,55 @@ class LocalFits:
         return np.einsum("ij,ij->i", self.normal, self.centroid)
 
 
-def local_fits(points: np.ndarray, grid: VoxelGrid, min_points: int = 6) -> LocalFits:
-    """Fit a least-squares plane in every occupied voxel."""
-    order, offsets = grid.order, grid.offsets
+def symmetric_eigen3(cov: np.ndarray) -> tuple:
+    """Eigenvalues (ascending) of many symmetric 3×3 matrices and the unit eigenvector of the smallest, in
+    closed form (Smith's trigonometric solution; the eigenvector as the largest cross product of two rows of
+    A − λ₁I). ``np.linalg.eigh`` costs ~2 µs per matrix in LAPACK call overhead: 70 ms for 30 000 voxels.
+    Exact to rounding relative to the largest eigenvalue, which is all a residual variance needs."""
+    a00, a11, a22 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a01, a02, a12 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 ** 2 + b11 ** 2 + b22 ** 2 + 2.0 * (a01 ** 2 + a02 ** 2 + a12 ** 2)) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02))
+    phi = np.arccos(np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)) / 3.0
+    largest = q + 2.0 * p * np.cos(phi)
+    smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    w = np.column_stack([smallest, 3.0 * q - largest - smallest, largest])
+    w.sort(axis=1)
+    m = cov - smallest[:, None, None] * np.eye(3)
+    crosses = np.stack([np.cross(m[:, 0], m[:, 1]), np.cross(m[:, 0], m[:, 2]), np.cross(m[:, 1], m[:, 2])], axis=1)
+    norms = np.einsum("vkj,vkj->vk", crosses, crosses)
+    best = np.argmax(norms, axis=1)
+    normal = crosses[np.arange(len(cov)), best]
+    length = np.sqrt(norms[np.arange(len(cov)), best])
+    degenerate = length <= 1e-300
+    normal = np.where(degenerate[:, None], np.array([0.0, 0.0, 1.0]), normal / np.where(degenerate, 1.0, length)[:, None])
+    return w, normal
+
+
+def local_fits(points: np.ndarray, grid: VoxelGrid, min_points: int = 6,
+               sorted_points: np.ndarray | None = None) -> LocalFits:
+    """Fit a least-squares plane in every occupied voxel (``sorted_points`` = ``points[grid.order]`` if at hand)."""
+    offsets = grid.offsets
     count = np.diff(offsets).astype(np.float64)
     starts = offsets[:-1]
     corner = grid.origin + grid.coords() * grid.size  # (V, 3)
+    if sorted_points is None:
+        sorted_points = np.take(points, grid.order, axis=0)
     vox = np.repeat(np.arange(len(count)), np.diff(offsets))
-    q = points[order] - corner[vox]
+    q = (sorted_points - corner[vox]).T.copy()  # (3, N): contiguous coordinate rows for the products
     del vox
-    s1 = np.add.reduceat(q, starts, axis=0)
-    mean_local = s1 / count[:, None]
+    mean_local = np.column_stack([np.add.reduceat(q[a], starts) for a in range(3)]) / count[:, None]
     cov = np.empty((len(count), 3, 3))
     for a in range(3):
         for b in range(a, 3):
-            s = np.add.reduceat(q[:, a] * q[:, b], starts)
+            s = np.add.reduceat(q[a] * q[b], starts)
             cov[:, a, b] = cov[:, b, a] = s / count - mean_local[:, a] * mean_local[:, b]
     del q
-    w, v = np.linalg.eigh(cov)
+    w, normal = symmetric_eigen3(cov)
     w = np.maximum(w, 0.0)
-    normal = v[:, :, 0]
     centroid = mean_local + corner
     return LocalFits(count.astype(np.int64), centroid, cov, normal, w[:, 0], w, count < min_points)
 

@@ -5,6 +5,12 @@ clustering + IRS (cluster.py) → curved voxels to cylinders (cylinders.py) → 
 squares refit (refine.py) → a second, finer pass on what is left (faces narrower than a voxel, e.g. the rim of
 a 0.8 mm wall) → final assignment and refit. Each stage is timed; the noise σ used by every tolerance is
 estimated from the planar voxels themselves, so nothing depends on knowing the scanner.
+
+Dense scans: the voxel structure and local fits use every point, but the intermediate point-level passes
+(plane points, cylinders, refinement, second pass, merging) run on a *work set* — every k-th point of each
+voxel, in voxel order, about 300 000 points and ≥ 12 per voxel — which keeps every voxel and its index. Only
+the final assignment, merge and least-squares refit see all N points, so parameters keep full-cloud accuracy
+while the passes cost O(N/k) (10^6 points: k = 3).
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from freecad_voxinspect.arrays import bounds
 from freecad_voxinspect.cloud import check_cloud
 from freecad_voxinspect.cluster import cluster_planes, intrinsic_reference_system
 from freecad_voxinspect.cylinders import detect_cylinders
@@ -93,8 +100,13 @@ def _plane_surfaces(pc, keep) -> list:
 
 def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, bins: int = 20, seed: int = 0,
             gamma: np.ndarray | None = None, plane_positions: list | None = None, min_points: int = 30, solid_voxels: int = 40,
-            second_pass: bool = True, progress: ProgressFn = null_progress) -> Segmentation:
-    """Segment a cloud (N, 3) in mm into plane and cylinder clusters."""
+            second_pass: bool = True, stride: int | None = None,
+            progress: ProgressFn = null_progress) -> Segmentation:
+    """Segment a cloud (N, 3) in mm into plane and cylinder clusters.
+
+    ``stride``: the intermediate point-level passes work on every stride-th point of each voxel (default
+    ``auto``: about ``WORK_POINTS``, at least ``WORK_PER_VOXEL`` per voxel); the final assignment and refit always
+    use every point."""
     t_start = time.perf_counter()
     timings = {}
 
@@ -115,7 +127,8 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     grid = voxelize(points, voxels, gamma=gamma, plane_positions=plane_positions)
     t = lap("voxelize", t)
     progress(0.15, "local plane fits")
-    fits = local_fits(points, grid)
+    sorted_points = np.take(points, grid.order, axis=0)  # voxel-contiguous copy for every later pass
+    fits = local_fits(points, grid, sorted_points=sorted_points)
     t = lap("local_fits", t)
     progress(0.3, "threshold")
     dense = ~fits.sparse
@@ -138,13 +151,15 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     owner = np.full(len(grid.keys), -1, dtype=np.int64)
     for new, old in enumerate(solid):
         owner[pc.voxel_label == old] = new
-    sorted_points = points[grid.order]  # voxel-contiguous copy for the repeated distance passes
-    labels = assign_points(points, grid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=sorted_points)
+    work, wgrid = _work_set(sorted_points, grid, _auto_stride(grid) if stride is None else int(stride))
+    density = len(work) / len(points)
+    min_work = max(10, int(round(min_points * density)))  # point-count thresholds on the work set
+    labels = assign_points(work, wgrid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=work)
     t = lap("plane_points", t)
     progress(0.55, "cylinders")
     curved = dense & (owner < 0)
-    cylinders = detect_cylinders(points, grid, fits, curved, irs, sigma, rng, available=labels < 0,
-                                 min_points=min_points,
+    cylinders = detect_cylinders(work, wgrid, fits, curved, irs, sigma, rng, available=labels < 0,
+                                 min_points=min_work,
                                  max_radius=20 * float(np.linalg.norm(grid.size * np.array(grid.shape))))
     t = lap("cylinders", t)
     progress(0.75, "refinement")
@@ -162,19 +177,22 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         owner[c.voxels] = len(surfaces)
         surfaces.append(Surface("cylinder", c.axis, c.center, c.radius, c.rms))
         seeds.append(c.voxels)
-    labels = assign_points(points, grid, owner, surfaces, sigma, sorted_points=sorted_points)
-    surfaces = refit(points, labels, surfaces)
+    labels = assign_points(work, wgrid, owner, surfaces, sigma, sorted_points=work)
+    surfaces = refit(work, labels, surfaces)
     t = lap("refine", t)
     if second_pass:
         progress(0.85, "second pass")
-        labels, surfaces, seeds = _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points,
-                                               rng)
+        labels, surfaces, seeds = _second_pass(work, labels, surfaces, seeds, wgrid, l2, bins, sigma, min_work,
+                                               rng, density=density)
         t = lap("second_pass", t)
-    labels, surfaces = merge_surfaces(points, labels, grid, surfaces, sigma, l2)
-    # final pass: every voxel is owned by the surface most of its points joined, all surfaces compete again
-    labels = assign_points(points, grid, _majority_owner(grid, labels, len(surfaces)), surfaces, sigma,
+    labels, surfaces = merge_surfaces(work, labels, wgrid, surfaces, sigma, l2)
+    # final pass on every point: each voxel is owned by the surface most of its (work) points joined, all
+    # surfaces compete again
+    labels = assign_points(points, grid, _majority_owner(wgrid, labels, len(surfaces)), surfaces, sigma,
                            sorted_points=sorted_points)
     surfaces = refit(points, labels, surfaces)
+    if len(work) < len(points):  # pieces of a face that touch only through points the work set skipped
+        labels, surfaces = merge_surfaces(points, labels, grid, surfaces, sigma, l2)
     clusters = _build_clusters(points, labels, surfaces, seeds, min_points)
     irs = _refine_irs(irs, [c.cluster for c in clusters])
     relabel = np.full(len(surfaces) + 1, -1, dtype=np.int32)
@@ -186,6 +204,33 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     progress(1.0, "done")
     return Segmentation(len(points), grid, tuple(c.cluster for c in clusters), labels, irs, thr, sigma,
                         grid.histogram(), timings)
+
+
+WORK_POINTS = 300_000   # auto stride: the intermediate passes see about this many points …
+WORK_PER_VOXEL = 12     # … but at least this many per voxel on average (cylinder and plane shares stay robust)
+
+
+def _auto_stride(grid: VoxelGrid) -> int:
+    """Stride of the intermediate passes: 1 up to ~WORK_POINTS points, then as large as the density allows."""
+    n = len(grid.order)
+    per_voxel = n / max(len(grid.keys), 1)
+    return int(max(1, min(n // WORK_POINTS, per_voxel // WORK_PER_VOXEL)))
+
+
+def _work_set(sorted_points: np.ndarray, grid: VoxelGrid, stride: int) -> tuple:
+    """(points, grid) of every ``stride``-th point of each voxel: the same occupied voxels with the same
+    indices (so owners, fits and cylinder voxels carry over), already voxel-sorted (``order`` is the identity)."""
+    if stride <= 1:
+        return sorted_points, VoxelGrid(grid.origin, grid.size, grid.shape, grid.gamma, grid.keys, grid.offsets,
+                                        np.arange(len(sorted_points)), grid.point_voxel[grid.order])
+    counts = grid.counts
+    rank = np.arange(len(sorted_points)) - np.repeat(grid.offsets[:-1], counts)
+    keep = np.flatnonzero(rank % stride == 0)
+    sub_counts = (counts + stride - 1) // stride
+    offsets = np.r_[0, np.cumsum(sub_counts)].astype(np.int64)
+    point_voxel = np.repeat(np.arange(len(counts), dtype=np.int32), sub_counts)
+    return sorted_points[keep], VoxelGrid(grid.origin, grid.size, grid.shape, grid.gamma, grid.keys, offsets,
+                                          np.arange(len(keep)), point_voxel)
 
 
 def _refine_irs(irs: np.ndarray, clusters: list) -> np.ndarray:
@@ -215,16 +260,19 @@ def _majority_owner(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> np.
     return owner
 
 
-def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng):
-    """Segment the leftover points at half the voxel size; new clusters join the surfaces (see docstring)."""
+def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng, density=1.0):
+    """Segment the leftover points at half the voxel size (of a cloud ``density`` times as dense: a thinned work
+    set gets proportionally larger voxels); new clusters join the surfaces (see docstring)."""
     rest = np.flatnonzero(labels < 0)
     if len(rest) < max(3 * min_points, 0.002 * len(points)):
         return labels, surfaces, seeds
     sub = points[rest]
-    extent = sub.max(axis=0) - sub.min(axis=0)
+    lo, hi = bounds(sub)
+    extent = hi - lo
     if np.any(extent <= 0):
         return labels, surfaces, seeds
-    fine = tuple(int(min(2 ** 10, max(1, 2 ** round(np.log2(e / (s / 2)))))) for e, s in zip(extent, grid.size))
+    edge = grid.size / 2 / np.sqrt(density)
+    fine = tuple(int(min(2 ** 10, max(1, 2 ** round(np.log2(e / s))))) for e, s in zip(extent, edge))
     sgrid = voxelize(sub, fine)
     sfits = local_fits(sub, sgrid, min_points=6)
     dense = ~sfits.sparse

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from freecad_voxinspect.arrays import bounds
 from freecad_voxinspect.errors import InputError
 
 MAX_LEVEL = 10  # at most 2^10 voxels along an axis (keys stay far inside int64)
+DENSE_LOOKUP_CELLS = 2 ** 22  # grids up to this many cells keep a dense cell → voxel index for lookups
 MAX_AUTO_VOXELS = 55_000  # auto: beyond ~2.5·10^6 points voxels grow instead of multiplying (see auto_shape)
 
 # The 13 "forward" neighbour offsets: with their negatives they are the 26-neighbourhood.
@@ -65,12 +68,26 @@ class VoxelGrid:
         """Occupied-voxel index of integer coordinates (M, 3), -1 where empty or outside the grid."""
         ijk = np.asarray(ijk, dtype=np.int64)
         kx, ky, kz = self.shape
-        inside = np.all((ijk >= 0) & (ijk < np.array(self.shape)), axis=1)
+        inside = ((ijk[:, 0] >= 0) & (ijk[:, 0] < kx) & (ijk[:, 1] >= 0) & (ijk[:, 1] < ky)
+                  & (ijk[:, 2] >= 0) & (ijk[:, 2] < kz))
         keys = (ijk[:, 0] * ky + ijk[:, 1]) * kz + ijk[:, 2]
+        dense = self._dense_index
+        if dense is not None:
+            return np.where(inside, dense[np.where(inside, keys, 0)], -1)
         pos = np.searchsorted(self.keys, keys)
         pos = np.minimum(pos, len(self.keys) - 1)
         found = inside & (self.keys[pos] == keys)
         return np.where(found, pos, -1)
+
+    @cached_property
+    def _dense_index(self) -> np.ndarray | None:
+        """Occupied-voxel index of every grid cell (-1 empty) when the grid is small enough (≤ 2^22 cells):
+        lookups become one gather instead of a binary search."""
+        if int(np.prod(self.shape)) > DENSE_LOOKUP_CELLS:
+            return None
+        dense = np.full(int(np.prod(self.shape)), -1, dtype=np.int32)
+        dense[self.keys] = np.arange(len(self.keys), dtype=np.int32)
+        return dense
 
     def adjacency(self, voxels: np.ndarray | None = None) -> np.ndarray:
         """Pairs (a, b), a < b, of 26-adjacent occupied voxels (restricted to ``voxels`` if given)."""
@@ -144,7 +161,7 @@ def auto_shape(points: np.ndarray, target: float = 45.0, seed: int = 0) -> tuple
     ``MAX_AUTO_VOXELS`` occupied voxels instead: a voxel far smaller than the features makes cylinders look
     like flat strips and costs time without gaining accuracy (10^7-point flange: mean IoU 0.962 → 0.994)."""
     target = max(target, len(points) / MAX_AUTO_VOXELS)
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    lo, hi = bounds(points)
     extent = np.maximum(hi - lo, 1e-9)
     n = len(points)
     rng = np.random.default_rng(seed)
@@ -194,7 +211,7 @@ def voxelize(points: np.ndarray, voxels: str | tuple | None = "auto", gamma: np.
     points = np.asarray(points, dtype=np.float64)
     spec = parse_voxels(voxels)
     shape = auto_shape(points, target) if spec == "auto" else spec
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    lo, hi = bounds(points)
     extent = np.maximum(hi - lo, 1e-9)
     k = np.array(shape, dtype=np.float64)
     size = extent / k

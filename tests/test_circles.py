@@ -92,3 +92,26 @@ def test_circle_fits_are_invariant_to_plane_rotations(angles):
     for xy in short_arc(0.01, trials=1):
         for fit in (kasa, taubin, lm_kasa):
             assert abs(fit(xy).radius - fit(xy @ R.T + [5, -3]).radius) < 1e-8
+
+
+def test_cylinder_fit_reaches_the_scipy_least_squares_minimum():
+    """The lean Levenberg–Marquardt of fit_cylinder lands on the same minimum as scipy's MINPACK fit of the
+    same geometric residuals, from a poor start (3° axis tilt, 0.2 mm centre offset, radius +30 %)."""
+    from scipy.optimize import least_squares
+
+    from freecad_voxinspect.fit import axis_distances
+
+    rng = np.random.default_rng(7)
+    pts = cylinder_points(rng)
+    ours = fit_cylinder(pts, [0.05, 0, 1], [0.2, 0, 0], 1.3)
+
+    def residuals(x):
+        axis = np.array([x[0], x[1], 1.0]) / np.linalg.norm([x[0], x[1], 1.0])
+        return axis_distances(pts, np.array([x[2], x[3], 0.0]), axis) - x[4]
+
+    ref = least_squares(residuals, [0.05, 0, 0.2, 0, 1.3], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    ref_axis = np.array([ref.x[0], ref.x[1], 1.0]) / np.linalg.norm([ref.x[0], ref.x[1], 1.0])
+    assert float(ours.residuals @ ours.residuals) <= float(ref.fun @ ref.fun) * (1 + 1e-12)
+    assert abs(ours.radius - ref.x[4]) < 1e-6  # 1 nm: both sit on the same flat minimum
+    assert abs(abs(float(ours.axis @ ref_axis)) - 1) < 1e-10
+    assert float(axis_distances(ours.center[None], np.array([ref.x[2], ref.x[3], 0.0]), ref_axis)[0]) < 1e-6

@@ -154,3 +154,21 @@ def test_irs_follows_the_part(segmented):
     for axis in seg.irs:
         cad = rot.T @ axis
         assert np.max(np.abs(cad)) > 1 - 1e-6  # along a CAD axis
+
+
+@pytest.mark.parametrize("name", ["latching_lever", "thin_box"])
+def test_thinned_intermediate_passes_keep_the_faces(part_scan, part_nominal, name):
+    """Dense scans run the intermediate point passes on every 3rd point of each voxel (the final assignment
+    and refit use all points): faces, the thin walls and the Ø2 pins come out as with every point."""
+    scan = part_scan(name, spacing=PARTS[name], seed=11)
+    seg = segment(scan.points, seed=0, stride=3)
+    ious = face_iou(scan, seg)
+    big = {f: v for f, v in ious.items() if v[0] >= 100}
+    for f, (n, iou, _) in big.items():
+        assert iou >= 0.95, f"{name} Face{f + 1} ({n} points): IoU {iou:.3f}"
+    assert np.mean([v[1] for v in big.values()]) >= 0.97
+    nominal = part_nominal(name)
+    for f, (n, iou, cid) in ious.items():
+        face = nominal.faces[f]
+        if n >= 2000 and face.kind == "cylinder":
+            assert abs(seg.clusters[cid].radius - face.params["radius"]) <= 0.002

@@ -76,3 +76,26 @@ def test_local_fits_and_threshold_find_the_planar_voxels():
     assert np.all(np.max(np.abs(f.normal[planar]), axis=1) > 0.999)
     assert np.sqrt(np.median(f.variance[planar])) == pytest.approx(0.004, rel=0.25)
     assert thr.bins >= 20 and len(thr.history) >= 2
+
+
+def test_closed_form_eigen_solver_matches_lapack():
+    """symmetric_eigen3 (used for every voxel) against np.linalg.eigh on plane-like, line-like, isotropic and
+    empty moment matrices: eigenvalues to 1e-12 of the largest, smallest-eigenvector to 1e-5°."""
+    from freecad_voxinspect.localfit import symmetric_eigen3
+
+    rng = np.random.default_rng(3)
+    mats = []
+    for variance in (1.6e-5, 1e-3, 1e-12, 0.0):
+        for _ in range(200):
+            rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            lam = [rng.uniform(0.01, 0.03), rng.uniform(0.005, 0.03), variance]
+            mats.append(rot @ np.diag(lam) @ rot.T)
+    cov = np.array(mats)
+    w, normal = symmetric_eigen3(cov)
+    ref_w, ref_v = np.linalg.eigh(cov)
+    assert np.max(np.abs(w - ref_w) / ref_w[:, 2:3]) < 1e-12
+    cos = np.abs(np.einsum("ij,ij->i", normal, ref_v[:, :, 0]))
+    assert np.degrees(np.arccos(np.clip(cos.min(), 0, 1))) < 1e-5
+    # degenerate: an empty voxel's zero matrix and an isotropic one still give finite unit normals
+    w0, n0 = symmetric_eigen3(np.array([np.zeros((3, 3)), np.eye(3) * 0.01]))
+    assert np.allclose(w0, [[0, 0, 0], [0.01, 0.01, 0.01]]) and np.allclose(np.linalg.norm(n0, axis=1), 1)
