@@ -6,8 +6,8 @@ populated directions are not orthogonal, pairs of large clusters onto pairs of n
 same angle. For every rotation the translation is voted per nominal axis from plane offsets and cylinder axis
 positions. A pose scores the share of clustered points that land on a nominal face of the same type,
 orientation and offset/radius, with the toleranced faces counting double (near-symmetric parts keep the pose
-that explains what is measured). Fine: robust point-to-plane ICP (open3d, Tukey loss, shrinking
-correspondence distance) against dense samples of the nominal faces, run on the best coarse poses; the one
+that explains what is measured). Fine: robust point-to-plane ICP (Tukey loss, shrinking correspondence
+distance; open3d's algorithm, in numpy: ``icp_point_to_plane``) against dense samples of the nominal faces, run on the best coarse poses; the one
 with most inliers wins. The runner-up's score is reported so a near-symmetry is never silent.
 """
 
@@ -270,20 +270,48 @@ def pose_score(R: np.ndarray, t: np.ndarray, scan_feats: list, nom_feats: list, 
     return got / total
 
 
-def _icp(source: np.ndarray, target: SurfaceSamples, init: np.ndarray, distances: tuple) -> np.ndarray:
-    import open3d as o3d
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix exp([w]×)."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-15:
+        return np.eye(3)
+    return _about(w / theta, theta)
 
-    # contiguous float64 arrays take Vector3dVector's fast path (a strided view is copied point by point)
-    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(source, dtype=np.float64)))
-    tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(target.points, dtype=np.float64)))
-    tgt.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(target.normals, dtype=np.float64))
-    T = init.copy()
+
+def icp_point_to_plane(source: np.ndarray, target_points: np.ndarray, target_normals: np.ndarray, tree,
+                       init: np.ndarray, distances: tuple, max_iteration: int = 30,
+                       relative: float = 1e-7) -> np.ndarray:
+    """Robust point-to-plane ICP: for each correspondence distance in turn, Gauss–Newton steps on the
+    Tukey-weighted residuals (p − q)·n of nearest-sample pairs within that distance (Tukey's k = the
+    distance), linearised in a small rotation ω and translation t: r + (p×n)·ω + n·t. The same algorithm as
+    open3d's ``registration_icp`` with ``TukeyLoss`` (checked against it in the tests), in numpy on the
+    k-d tree the alignment already holds: deterministic, and no 1 s open3d import on the inspection path."""
+    T = np.array(init, dtype=np.float64)
     for dist in distances:
-        loss = o3d.pipelines.registration.TukeyLoss(k=dist)
-        est = o3d.pipelines.registration.TransformationEstimationPointToPlane(loss)
-        crit = o3d.pipelines.registration.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7,
-                                                                 max_iteration=30)
-        T = np.asarray(o3d.pipelines.registration.registration_icp(src, tgt, dist, T, est, crit).transformation)
+        prev = None
+        for _ in range(max_iteration):
+            moved = source @ T[:3, :3].T + T[:3, 3]
+            d, idx = tree.query(moved, k=1, distance_upper_bound=dist, workers=-1)
+            ok = np.isfinite(d)
+            if ok.sum() < 6:
+                break
+            p, q, n = moved[ok], target_points[idx[ok]], target_normals[idx[ok]]
+            r = np.einsum("ij,ij->i", p - q, n)
+            w = np.clip(1.0 - (r / dist) ** 2, 0.0, None) ** 2
+            a = np.hstack([np.cross(p, n), n])
+            aw = a * w[:, None]
+            try:
+                x = -np.linalg.solve(aw.T @ a, aw.T @ r)
+            except np.linalg.LinAlgError:
+                break
+            step = np.eye(4)
+            step[:3, :3], step[:3, 3] = _rodrigues(x[:3]), x[3:]
+            T = step @ T
+            fitness, rmse = ok.mean(), float(np.sqrt(np.mean(r ** 2)))
+            if prev is not None and abs(fitness - prev[0]) <= relative * max(prev[0], 1e-300) \
+                    and abs(rmse - prev[1]) <= relative * max(prev[1], 1e-300):
+                break
+            prev = (fitness, rmse)
     return T
 
 
@@ -337,6 +365,7 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
     step = max(1, len(samples) // 60_000)  # point-to-plane ICP needs normals, not density
     coarse = SurfaceSamples(np.ascontiguousarray(samples.points[::step]), np.ascontiguousarray(samples.normals[::step]),
                             samples.face[::step])
+    coarse_tree = cKDTree(coarse.points)
     coarse_spacing = spacing * np.sqrt(step)
     quick = source[:: max(1, len(source) // 5000)]  # candidates are told apart on 5 000 points
 
@@ -354,14 +383,15 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         seen.append((R, t))
         init = np.eye(4)
         init[:3, :3], init[:3, 3] = R, t
-        T = _icp(quick, coarse, init, (3 * tol, tol, 0.1))
+        T = icp_point_to_plane(quick, coarse.points, coarse.normals, coarse_tree, init, (3 * tol, tol, 0.1))
         fitness, rms = evaluate(T, quick)
         results.append([fitness, -rms, score, T, rms])
     if results:
         # only the winner is refined on the full subsample, at the final correspondence distance
         results.sort(key=lambda r: (round(r[0], 2), r[2], r[1]), reverse=True)
         best = results[0]
-        best[3] = _icp(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)))
+        best[3] = icp_point_to_plane(source, coarse.points, coarse.normals, coarse_tree, best[3],
+                                     (0.1, max(0.03, 2 * coarse_spacing)))
         best[0], best[4] = evaluate(best[3], source)
         best[1] = -best[4]
     if not results:

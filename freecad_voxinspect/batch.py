@@ -10,7 +10,7 @@ Design:
   derived from its name (SHA-256), so a cavity's result does not depend on which worker ran it or when;
 - every inspection runs in a worker process with one OpenMP/BLAS thread (spawned, so FreeCAD or Qt in
   the parent are never forked): the same thread count whatever the number of workers, so results do not
-  depend on it (beyond the pipeline's own run-to-run jitter, ~1e-12 mm from open3d's ICP; ``summary.csv``
+  depend on it (beyond floating-point jitter of ~1e-12 mm, if any; ``summary.csv``
   is written to 1e-6 and is identical); ``workers=0`` runs in-process (debugging, or where no subprocess
   may be started). Scripts calling :func:`run_batch` with workers need the usual
   ``if __name__ == "__main__":`` guard (spawned workers re-import the main module);

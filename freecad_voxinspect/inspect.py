@@ -95,6 +95,13 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
     """Measure and decide every characteristic; returns the results.json characteristic entries."""
     names = set(nominal.face_names)
     out = []
+    memo: dict = {}
+
+    def face_points(name):  # one gather per face, however many characteristics use it
+        if name not in memo:
+            memo[name] = _face_points(nominal, name, matches, cad_points)
+        return memo[name]
+
     for k, ch in enumerate(plan.characteristics):
         rng = np.random.default_rng([seed, k])
         lo, hi = absolute_limits(ch)
@@ -104,7 +111,7 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
         for f in ch.features:
             if f in missing:
                 continue
-            fp = _face_points(nominal, f, matches, cad_points)
+            fp = face_points(f)
             if fp is None:
                 reasons.append(matches[f].reason)
             else:
@@ -115,7 +122,7 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
             if not faces or bad:
                 reasons.append(f"datum {label} has no valid face in the CAD" + (f" ({', '.join(bad)})" if bad else ""))
                 continue
-            pts = [_face_points(nominal, f, matches, cad_points) for f in faces]
+            pts = [face_points(f) for f in faces]
             pts = [p for p in pts if p is not None]
             if not pts:
                 reasons.append(f"datum {label}: " + "; ".join(matches[f].reason for f in faces))
@@ -194,7 +201,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
         cad_points = points @ T[:3, :3].T + T[:3, 3]
         band_used = band if band is not None else max(0.3, 5 * alignment.rms)
         matches, cluster_face = match_faces(cad_points, nominal, samples, seg.clusters, band=band_used,
-                                            edge_margin=edge_margin)
+                                            edge_margin=edge_margin, order=seg.grid.order)
         for cj, name in zip(clusters_json, cluster_face):
             cj["face"] = name
         t = lap("match", t)

@@ -32,8 +32,14 @@ CACHE_POINTS = 2_000_000
 
 
 def _cache_key(kind: str, pts: np.ndarray, *params) -> bytes:
+    """Fingerprint of a face's point set: its size, coordinate sums and ~2000 strided rows (hashing every
+    byte of 10^5–10^6 points costs more than some fits it saves)."""
     h = hashlib.blake2b(kind.encode(), digest_size=20)
-    h.update(np.ascontiguousarray(pts).tobytes())
+    pts = np.asarray(pts, dtype=np.float64)
+    h.update(np.int64(len(pts)).tobytes())
+    h.update((np.ones(len(pts)) @ pts.reshape(len(pts), -1)).tobytes())
+    h.update(np.ascontiguousarray(pts[:: max(1, len(pts) // 2000)]).tobytes())
+    h.update(np.ascontiguousarray(pts[-1:]).tobytes())
     for p in params:
         h.update(np.ascontiguousarray(np.asarray(p if p is not None else np.nan, dtype=np.float64)).tobytes())
     return h.digest()

@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from freecad_voxinspect.arrays import finite_rows
 from freecad_voxinspect.errors import InspectionError
 
 
@@ -76,7 +77,9 @@ def as_points(face: FacePoints, minimum: int, what: str) -> np.ndarray:
     pts = np.asarray(face.points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise Degenerate(f"{face.name}: points must be an (N,3) array, got shape {pts.shape}")
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    finite = finite_rows(pts)
+    if not finite.all():
+        pts = pts[finite]
     if len(pts) > MAX_POINTS:
         pts = pts[:: -(-len(pts) // MAX_POINTS)]
     if len(pts) < minimum:

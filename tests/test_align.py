@@ -1,0 +1,42 @@
+"""The fine alignment's point-to-plane ICP against open3d's registration_icp (same algorithm, same loss)."""
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from freecad_voxinspect.align import icp_point_to_plane
+from freecad_voxinspect.sampling import sample_surface
+
+
+def test_icp_matches_open3d_and_recovers_the_motion(part_nominal):
+    import open3d as o3d
+
+    nominal = part_nominal("latching_lever")
+    target = sample_surface(nominal, spacing=0.1, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    pick = rng.choice(len(target), 8000, replace=False)
+    scan = target.points[pick] + rng.normal(0, 0.004, (8000, 1)) * target.normals[pick]  # σ = 4 µm
+    truth = np.eye(4)
+    truth[:3, :3] = Rotation.from_euler("xyz", [0.4, -0.3, 0.5], degrees=True).as_matrix()
+    truth[:3, 3] = [0.05, -0.04, 0.03]
+    moved = scan @ truth[:3, :3].T + truth[:3, 3]  # scan pose; ICP must bring it back: T ≈ truth⁻¹
+    distances = (0.6, 0.2, 0.1)
+    ours = icp_point_to_plane(moved, target.points, target.normals, cKDTree(target.points), np.eye(4), distances)
+
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(moved))
+    tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target.points))
+    tgt.normals = o3d.utility.Vector3dVector(target.normals)
+    ref = np.eye(4)
+    for dist in distances:
+        est = o3d.pipelines.registration.TransformationEstimationPointToPlane(
+            o3d.pipelines.registration.TukeyLoss(k=dist))
+        crit = o3d.pipelines.registration.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7,
+                                                                 max_iteration=30)
+        ref = np.asarray(o3d.pipelines.registration.registration_icp(src, tgt, dist, ref, est, crit).transformation)
+
+    back = np.linalg.inv(truth)
+    assert np.abs(ours - back).max() < 5e-4  # noise-limited (measured 1.3e-4)
+    assert np.abs(ours - ref).max() < 1e-7   # the same minimum as open3d's (measured 6e-9)
+    # deterministic: the same input gives the same transform, bit for bit
+    again = icp_point_to_plane(moved, target.points, target.normals, cKDTree(target.points), np.eye(4), distances)
+    assert np.array_equal(ours, again)
