@@ -196,7 +196,7 @@ def _refine(points: np.ndarray, fit: CylinderFit, sigma: float) -> tuple:
         if inl.sum() < 12:
             return fit, inl
         try:
-            fit = fit_cylinder(points[inl], fit.axis, fit.center, fit.radius, max_points=8_000)
+            fit = fit_cylinder(points[inl], fit.axis, fit.center, fit.radius, max_points=4_000)
         except VoxInspectError:
             return fit, inl
         res = axis_distances(points, fit.center, fit.axis) - fit.radius

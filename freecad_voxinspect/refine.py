@@ -142,7 +142,7 @@ def refit(points: np.ndarray, labels: np.ndarray, surfaces: list) -> list:
                 out.append(Surface("plane", f.normal, f.point, 0.0, f.rms))
                 continue
             if s.kind == "cylinder" and len(idx) >= 12:
-                f = fit_cylinder(points[idx], s.normal_or_axis, s.point, s.radius, max_points=20_000)
+                f = fit_cylinder(points[idx], s.normal_or_axis, s.point, s.radius, max_points=10_000)
                 out.append(Surface("cylinder", f.axis, f.center, f.radius, f.rms))
                 continue
         except VoxInspectError:

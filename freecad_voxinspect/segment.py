@@ -151,7 +151,9 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     owner = np.full(len(grid.keys), -1, dtype=np.int64)
     for new, old in enumerate(solid):
         owner[pc.voxel_label == old] = new
-    work, wgrid = _work_set(sorted_points, grid, _auto_stride(grid) if stride is None else int(stride))
+    sgrid = _work_set(sorted_points, grid, 1)[1]  # every point, in voxel order (the final passes)
+    stride = _auto_stride(grid) if stride is None else int(stride)
+    work, wgrid = (sorted_points, sgrid) if stride <= 1 else _work_set(sorted_points, grid, stride)
     density = len(work) / len(points)
     min_work = max(10, int(round(min_points * density)))  # point-count thresholds on the work set
     labels = assign_points(work, wgrid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=work)
@@ -186,13 +188,16 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
                                                rng, density=density)
         t = lap("second_pass", t)
     labels, surfaces = merge_surfaces(work, labels, wgrid, surfaces, sigma, l2)
-    # final pass on every point: each voxel is owned by the surface most of its (work) points joined, all
-    # surfaces compete again
-    labels = assign_points(points, grid, _majority_owner(wgrid, labels, len(surfaces)), surfaces, sigma,
+    # final pass on every point (in voxel order: contiguous gathers and writes): each voxel is owned by the
+    # surface most of its work points joined, all surfaces compete again
+    labels = assign_points(sorted_points, sgrid, _majority_owner(wgrid, labels, len(surfaces)), surfaces, sigma,
                            sorted_points=sorted_points)
-    surfaces = refit(points, labels, surfaces)
+    surfaces = refit(sorted_points, labels, surfaces)
     if len(work) < len(points):  # pieces of a face that touch only through points the work set skipped
-        labels, surfaces = merge_surfaces(points, labels, grid, surfaces, sigma, l2)
+        labels, surfaces = merge_surfaces(sorted_points, labels, sgrid, surfaces, sigma, l2)
+    labels_in = np.empty_like(labels)
+    labels_in[grid.order] = labels
+    labels = labels_in
     clusters = _build_clusters(points, labels, surfaces, seeds, min_points)
     irs = _refine_irs(irs, [c.cluster for c in clusters])
     relabel = np.full(len(surfaces) + 1, -1, dtype=np.int32)
@@ -220,10 +225,11 @@ def _auto_stride(grid: VoxelGrid) -> int:
 def _work_set(sorted_points: np.ndarray, grid: VoxelGrid, stride: int) -> tuple:
     """(points, grid) of every ``stride``-th point of each voxel: the same occupied voxels with the same
     indices (so owners, fits and cylinder voxels carry over), already voxel-sorted (``order`` is the identity)."""
+    counts = grid.counts
     if stride <= 1:
         return sorted_points, VoxelGrid(grid.origin, grid.size, grid.shape, grid.gamma, grid.keys, grid.offsets,
-                                        np.arange(len(sorted_points)), grid.point_voxel[grid.order])
-    counts = grid.counts
+                                        np.arange(len(sorted_points)),
+                                        np.repeat(np.arange(len(counts), dtype=np.int32), counts))
     rank = np.arange(len(sorted_points)) - np.repeat(grid.offsets[:-1], counts)
     keep = np.flatnonzero(rank % stride == 0)
     sub_counts = (counts + stride - 1) // stride

@@ -242,7 +242,7 @@ def write_results(doc, nominal_obj, results: dict, *, name: str | None = None, c
     colors = colors or preferences.verdict_colors()
     shape = nominal_obj.Shape
     n_faces = len(shape.Faces)
-    verdicts = {f: v for f, v in face_verdicts(chars).items() if f[4:].isdigit() and 1 <= int(f[4:]) <= n_faces}
+    verdicts = {f: v for f, v in face_verdicts(chars).items() if face_index(f, n_faces) is not None}
     fcolors = face_colors(verdicts, n_faces, colors)
     diag = shape.BoundBox.DiagonalLength or 1.0
 
@@ -279,9 +279,11 @@ def write_results(doc, nominal_obj, results: dict, *, name: str | None = None, c
         notes.Label = f"Annotations {name}"
         group.addObject(notes)
 
-        objs = []
-        for k, ch in enumerate(chars):
-            objs.append(_write_characteristic(doc, group, notes, nominal_obj, ch, name, colors, diag, k))
+        objs, slots = [], {}
+        for ch in chars:  # notes anchored on the same face are stacked, never drawn on top of each other
+            anchor = next((f for f in map(str, ch.get("features") or ()) if face_index(f, n_faces) is not None), "")
+            slots[anchor] = slots.get(anchor, -1) + 1
+            objs.append(_write_characteristic(doc, group, notes, nominal_obj, ch, name, colors, diag, slots[anchor]))
         if deviation is not None and len(deviation[0]):
             from freecad_voxinspect.freecad.deviation import write_deviation
 
@@ -296,13 +298,20 @@ def write_results(doc, nominal_obj, results: dict, *, name: str | None = None, c
     return objs
 
 
-def _write_characteristic(doc, group, notes, nominal_obj, ch: dict, name: str, colors: dict, diag: float, k: int):
+def face_index(name: str, n_faces: int) -> int | None:
+    """0-based index of ``FaceN`` if the shape has that face, else None."""
+    return int(name[4:]) - 1 if name.startswith("Face") and name[4:].isdigit() and 1 <= int(name[4:]) <= n_faces \
+        else None
+
+
+def _write_characteristic(doc, group, notes, nominal_obj, ch: dict, name: str, colors: dict, diag: float,
+                          slot: int):
     shape = nominal_obj.Shape
     verdict = ch.get("verdict", "not measured")
     if verdict not in SEVERITY:
         raise VoxInspectError(f"characteristic {ch.get('id')}: unknown verdict '{verdict}'")
     features = [str(f) for f in ch.get("features") or ()]
-    valid = [f for f in features if f[4:].isdigit() and 1 <= int(f[4:]) <= len(shape.Faces)]
+    valid = [f for f in features if face_index(f, len(shape.Faces)) is not None]
     lo, hi = absolute_limits(ch)
     obj = doc.addObject("App::FeaturePython", "VoxInspectResult")
     ResultProxy(obj)
@@ -343,7 +352,7 @@ def _write_characteristic(doc, group, notes, nominal_obj, ch: dict, name: str, c
     note = doc.addObject("App::Annotation", "VoxInspectNote")
     note.Label = f"{name} {ch.get('id')} note"
     note.LabelText = [annotation_text(ch)]
-    note.Position = point + normal * (0.04 * diag) + FreeCAD.Vector(0, 0, 0.015 * diag * (k % 3))
+    note.Position = point + normal * (0.04 * diag) + FreeCAD.Vector(0, 0, 0.022 * diag * slot)
     notes.addObject(note)
     _add(obj, "App::PropertyLinkGlobal", "Annotation", g, "the 3D annotation", note)
     return obj

@@ -194,7 +194,7 @@ def _add_balloons(doc, page, views: list, results: list, shape, scale: float) ->
     load = [0, 0, 0]
     todo = []
     for obj in results:
-        faces = [f for f in obj.FeatureNames if f[4:].isdigit() and 1 <= int(f[4:]) <= len(shape.Faces)]
+        faces = [f for f in obj.FeatureNames if document.face_index(f, len(shape.Faces)) is not None]
         k = _best_view(shape, faces, load)
         load[k] += 1
         point, _ = document.face_anchor(shape, faces)
