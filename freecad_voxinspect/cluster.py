@@ -44,6 +44,11 @@ class PlaneClusters:
     rejected_voxels: np.ndarray  # voxels of components rejected as curved
 
 
+def _row_sums(labels: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
+    """Per-label sums of (M, 3) rows (three bincounts: several times faster than ``np.add.at``)."""
+    return np.column_stack([np.bincount(labels, weights=rows[:, k], minlength=n) for k in range(3)])
+
+
 def direction_set(normals: np.ndarray, priority: np.ndarray, eps: float, rounds: int = 2) -> tuple:
     """The set S of directions (eq 3.8) and each normal's direction index."""
     n = len(normals)
@@ -68,8 +73,7 @@ def direction_set(normals: np.ndarray, priority: np.ndarray, eps: float, rounds:
             break
         sign = np.sign(np.einsum("ij,ij->i", normals, dirs[label]))
         sign[sign == 0] = 1
-        acc = np.zeros_like(dirs)
-        np.add.at(acc, label, normals * sign[:, None])
+        acc = _row_sums(label, normals * sign[:, None], len(dirs))
         norm = np.linalg.norm(acc, axis=1)
         keep = norm > 0
         dirs = np.where(keep[:, None], acc / np.maximum(norm, 1e-300)[:, None], dirs)
@@ -117,8 +121,7 @@ def cluster_planes(grid: VoxelGrid, fits: LocalFits, planar: np.ndarray, eps: fl
     sign = np.sign(np.einsum("ij,ij->i", normals, ref))
     sign[sign == 0] = 1
     oriented = normals * sign[:, None]
-    acc = np.zeros((C, 3))
-    np.add.at(acc, labels, oriented)
+    acc = _row_sums(labels, oriented, C)
     mean_dir = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
     cosang = np.clip(np.einsum("ij,ij->i", oriented, mean_dir[labels]), -1, 1)
     angle = np.degrees(np.arccos(cosang))

@@ -93,8 +93,13 @@ def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, 
         pv.append(nb[ok])
         pc.append(voxel_owner[owned[ok]])
     pv, pc = np.concatenate(pv), np.concatenate(pc)
-    pair = np.unique(pv.astype(np.int64) * (len(surfaces) + 1) + pc)
-    pv, pc = pair // (len(surfaces) + 1), pair % (len(surfaces) + 1)
+    width = len(surfaces) + 1
+    pair = pv.astype(np.int64) * width + pc
+    if len(grid.keys) * width <= 64_000_000:  # sorted unique keys by a bincount: O(pairs + key space)
+        pair = np.flatnonzero(np.bincount(pair, minlength=len(grid.keys) * width))
+    else:
+        pair = np.unique(pair)
+    pv, pc = pair // width, pair % width
     ncand = np.bincount(pv, minlength=len(grid.keys))
     if sorted_points is None:
         sorted_points = points[grid.order]
@@ -182,8 +187,7 @@ def _touching_pairs(labels: np.ndarray, grid: VoxelGrid, n_surfaces: int) -> set
     if len(adj):
         first = np.full(len(grid.keys), -1, dtype=np.int64)
         first[vox[::-1]] = np.arange(len(vox))[::-1]
-        nlab = np.zeros(len(grid.keys), dtype=np.int64)
-        np.add.at(nlab, vox, 1)
+        nlab = np.bincount(vox, minlength=len(grid.keys))
         a, b = adj[:, 0], adj[:, 1]
         for da in range(int(nlab.max())):
             for db in range(int(nlab.max())):

@@ -221,8 +221,10 @@ def voxelize(points: np.ndarray, voxels: str | tuple | None = "auto", gamma: np.
     if np.any(gamma):
         size = (extent + gamma) / k  # the structure is enlarged by γ so it still covers the cloud
     origin = lo - gamma
-    ijk = np.floor((points - origin) / size).astype(np.int64)
-    np.clip(ijk, 0, np.array(shape) - 1, out=ijk)
+    ijk = ((points - origin) * (1.0 / size)).astype(np.int64)  # ≥ 0 when γ ≥ 0, so truncation is the floor
+    if np.any(gamma < 0):
+        np.maximum(ijk, 0, out=ijk)
+    np.minimum(ijk, np.array(shape) - 1, out=ijk)  # the points on the far faces of the box
     kx, ky, kz = shape
     key = (ijk[:, 0] * ky + ijk[:, 1]) * kz + ijk[:, 2]
     order = stable_order(key)
