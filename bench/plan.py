@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+# run as a script, bench/ is sys.path[0] and bench/inspect.py would shadow the standard library's inspect
+sys.path[:] = [q for q in sys.path if Path(q or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from freecad_voxinspect.freecad import import_freecad  # noqa: E402

@@ -15,6 +15,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 NIST = REPO.parent / "shared" / "data" / "nist-pmi" / "NIST_CTC_STEP_PMI"
+# run as a script, bench/ is sys.path[0] and bench/inspect.py would shadow the standard library's inspect
+sys.path[:] = [q for q in sys.path if Path(q or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(REPO))
 
 
