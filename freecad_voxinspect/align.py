@@ -7,8 +7,9 @@ same angle. For every rotation the translation is voted per nominal axis from pl
 positions. A pose scores the share of clustered points that land on a nominal face of the same type,
 orientation and offset/radius, with the toleranced faces counting double (near-symmetric parts keep the pose
 that explains what is measured). Fine: robust point-to-plane ICP (Tukey loss, shrinking correspondence
-distance; open3d's algorithm, in numpy: ``icp_point_to_plane``) against dense samples of the nominal faces, run on the best coarse poses; the one
-with most inliers wins. The runner-up's score is reported so a near-symmetry is never silent.
+distance; open3d's algorithm, in numpy: ``icp_point_to_plane``) against dense samples of the nominal faces,
+run on the best coarse poses; the one with most inliers wins. The runner-up's score is reported so a
+near-symmetry is never silent.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 numpy reduces a C-ordered (N, 3) array along axis 0 (or rows along axis 1) with a strided inner loop that is
 5–8× slower than a BLAS product or three contiguous passes (measured on this machine: ``mean(axis=0)`` of 10^6
-points 18.7 ms, ``ones @ p`` 2.5 ms). The point-scale passes of segmentation, alignment and matching use these.
+points 18.7 ms, ``ones @ p`` 2.5 ms). The point-scale passes of reading, segmentation and fitting use these.
 """
 
 from __future__ import annotations
@@ -28,7 +28,3 @@ def finite_rows(points: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
         return np.isfinite(points @ np.ones(points.shape[1]))
 
-
-def row_norms(v: np.ndarray) -> np.ndarray:
-    """Euclidean norm of every row."""
-    return np.sqrt(np.einsum("ij,ij->i", v, v))

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from freecad_voxinspect.circles import kasa, lm_circle, lm_kasa
+from freecad_voxinspect.circles import CircleFit, kasa, lm_circle, lm_kasa
 from freecad_voxinspect.errors import VoxInspectError
 from freecad_voxinspect.fit import CylinderFit, axis_distances, fit_cylinder, orthonormal_basis
 from freecad_voxinspect.localfit import LocalFits
@@ -128,7 +128,7 @@ def _voxel_positions(grid: VoxelGrid, voxels: np.ndarray) -> np.ndarray:
     return np.arange(int(counts.sum())) - np.repeat(first - grid.offsets[voxels], counts)
 
 
-def _robust_circle(xy: np.ndarray, sigma: float, fit_circle) -> object:
+def _robust_circle(xy: np.ndarray, sigma: float, fit_circle) -> CircleFit:
     """A circle fit repeated twice on the points within 3 robust σ of the previous one (``fit_circle(xy, prev)``
     with prev None the first time), so points of neighbouring faces in the same component do not bias it."""
     circle = fit_circle(xy, None)

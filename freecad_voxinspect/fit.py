@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from freecad_voxinspect.arrays import centroid as column_mean
 from freecad_voxinspect.errors import VoxInspectError
 

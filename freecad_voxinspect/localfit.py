@@ -58,7 +58,8 @@ def symmetric_eigen3(cov: np.ndarray) -> tuple:
     normal = crosses[np.arange(len(cov)), best]
     length = np.sqrt(norms[np.arange(len(cov)), best])
     degenerate = length <= 1e-300
-    normal = np.where(degenerate[:, None], np.array([0.0, 0.0, 1.0]), normal / np.where(degenerate, 1.0, length)[:, None])
+    normal = np.where(degenerate[:, None], np.array([0.0, 0.0, 1.0]),
+                      normal / np.where(degenerate, 1.0, length)[:, None])
     return w, normal
 
 
