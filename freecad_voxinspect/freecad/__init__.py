@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import contextmanager
 
 FREECAD_LIB_DIRS = ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib", "/usr/share/freecad/lib")
 
@@ -28,6 +29,19 @@ def import_freecad():
     import FreeCAD
 
     return FreeCAD
+
+
+@contextmanager
+def transaction(doc, title: str):
+    """One undoable step: everything done inside is committed as ``title``, or rolled back if anything raises,
+    so the user's document is never left half-modified."""
+    doc.openTransaction(title)
+    try:
+        yield
+    except BaseException:
+        doc.abortTransaction()
+        raise
+    doc.commitTransaction()
 
 
 class Stateless:

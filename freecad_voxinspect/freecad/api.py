@@ -14,7 +14,7 @@ from pathlib import Path
 import FreeCAD
 
 from freecad_voxinspect.errors import InputError, VoxInspectError
-from freecad_voxinspect.freecad import document, drawing, importer
+from freecad_voxinspect.freecad import document, drawing, importer, transaction
 from freecad_voxinspect.progress import ProgressFn, null_progress, scaled
 
 SOURCE_PROP = "VoxInspectSource"
@@ -26,18 +26,13 @@ def load_part(doc, path, name: str | None = None):
 
     path = Path(path)
     shape = load_shape(path)
-    doc.openTransaction(f"VoxInspect: load {path.name}")
-    try:
+    with transaction(doc, f"VoxInspect: load {path.name}"):
         obj = doc.addObject("Part::Feature", name or "Part")
         obj.Label = path.stem
         obj.Shape = shape
         obj.addProperty("App::PropertyString", SOURCE_PROP, "VoxInspect", "CAD file the part was loaded from (PMI)")
         setattr(obj, SOURCE_PROP, str(path.resolve()))
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
     return obj
 
 

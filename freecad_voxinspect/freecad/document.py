@@ -20,7 +20,7 @@ import FreeCAD
 
 from freecad_voxinspect.decide import worst_verdict as _worst
 from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.freecad import Stateless, preferences
+from freecad_voxinspect.freecad import Stateless, preferences, transaction
 from freecad_voxinspect.plan.model import is_geometric, normalise_characteristic
 
 RESULT_TYPE = "Result"
@@ -246,8 +246,7 @@ def write_results(doc, nominal_obj, results: dict, *, name: str | None = None, c
     fcolors = face_colors(verdicts, n_faces, colors)
     diag = shape.BoundBox.DiagonalLength or 1.0
 
-    doc.openTransaction(f"VoxInspect: results {name}")
-    try:
+    with transaction(doc, f"VoxInspect: results {name}"):
         for old in result_groups(doc, nominal_obj):
             if old.ResultName == name:
                 _remove_tree(doc, old)
@@ -291,10 +290,6 @@ def write_results(doc, nominal_obj, results: dict, *, name: str | None = None, c
         if FreeCAD.GuiUp:
             _decorate_gui(group, objs, notes, nominal_obj, fcolors, colors)
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
     return objs
 
 

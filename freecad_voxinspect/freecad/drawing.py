@@ -15,7 +15,7 @@ from pathlib import Path
 import FreeCAD
 
 from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.freecad import document, preferences
+from freecad_voxinspect.freecad import document, preferences, transaction
 
 TEMPLATE = "A3_LandscapeTD.svg"
 PAGE_W, PAGE_H = 420.0, 297.0
@@ -114,8 +114,7 @@ def build_page(doc, group=None, *, colors: dict | None = None):
     scale = min(nice_scale(w, h) for w, h in extents[:3])  # one scale for the orthographic views
     iso_scale = nice_scale(*extents[3])
 
-    doc.openTransaction(f"VoxInspect: drawing {group.ResultName}")
-    try:
+    with transaction(doc, f"VoxInspect: drawing {group.ResultName}"):
         for old in [o for o in doc.Objects if o.TypeId == "TechDraw::DrawPage"
                     and getattr(o, "VoxInspectGroup", None) == group]:
             _remove_page(doc, old)
@@ -143,10 +142,6 @@ def build_page(doc, group=None, *, colors: dict | None = None):
         balloons = _add_balloons(doc, page, views, results, shape, scale)
         _add_table(doc, page, group, results, colors)
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
     if FreeCAD.GuiUp:
         for balloon, verdict in balloons:
             if balloon.ViewObject is not None:

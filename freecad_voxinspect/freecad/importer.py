@@ -19,6 +19,7 @@ import FreeCAD
 
 from freecad_voxinspect.cloud import read_cloud
 from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.freecad import transaction
 
 MAX_DISPLAY = 1_000_000
 SCAN_TYPE = "Scan"
@@ -58,42 +59,47 @@ def display_subset(n: int, limit: int = MAX_DISPLAY, seed: int = 0) -> np.ndarra
 def import_scan(doc, path, *, factor: float = 1.0, max_display: int = MAX_DISPLAY, name: str | None = None,
                 points: np.ndarray | None = None):
     """Read ``path`` (or take ``points``), scale by ``factor`` to mm, add a Points feature; returns it."""
-    import Points
-
     path = Path(path)
     pts = read_cloud(path) if points is None else np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise InputError("no points to import", path)
     pts = pts * float(factor)
     shown = display_subset(len(pts), max_display)
-    doc.openTransaction(f"VoxInspect: import scan {path.name}")
-    try:
-        obj = doc.addObject("Points::Feature", name or "Scan")
-        obj.Label = path.stem
-        kernel = Points.Points()
-        kernel.addPoints([tuple(p) for p in pts[shown].tolist()])
-        obj.Points = kernel
-        for kind, prop, value, doc_ in (
+    with transaction(doc, f"VoxInspect: import scan {path.name}"):
+        obj = add_cloud_object(doc, name or "Scan", path.stem, pts, shown, (
             ("App::PropertyString", "VoxInspectType", SCAN_TYPE, "kind of VoxInspect object"),
             ("App::PropertyString", "SourceFile", str(path.resolve()), "the scan file"),
             ("App::PropertyInteger", "PointCount", len(pts), "points in the full cloud"),
             ("App::PropertyInteger", "DisplayedPoints", len(shown), "points drawn (decimated above the limit)"),
             ("App::PropertyFloat", "ScaleToMm", float(factor), "factor applied to the file's coordinates"),
-        ):
-            obj.addProperty(kind, prop, "VoxInspect", doc_)
-            setattr(obj, prop, value)
-            obj.setEditorMode(prop, 1)
-        obj.addProperty("App::PropertyFileIncluded", "FullCloud", "VoxInspect", "full cloud (float64 .npy, mm)")
-        fd, tmp = tempfile.mkstemp(suffix=".npy", prefix="voxinspect_cloud_")
-        os.close(fd)
-        np.save(tmp, pts)
-        obj.FullCloud = tmp
-        os.unlink(tmp)
+        ))
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
+    return obj
+
+
+def add_cloud_object(doc, name: str, label: str, points: np.ndarray, shown: np.ndarray, props) -> object:
+    """A Points feature drawing ``points[shown]``, with read-only VoxInspect properties ``props`` ((kind, name,
+    value, description), …) and the full cloud kept in the document (``FullCloud``, a float64 .npy) so
+    :func:`scan_points` returns every point after a save and reload. Call inside a transaction."""
+    import Points
+
+    obj = doc.addObject("Points::Feature", name)
+    obj.Label = label
+    kernel = Points.Points()
+    kernel.addPoints([tuple(p) for p in points[shown].tolist()])
+    obj.Points = kernel
+    for kind, prop, value, description in props:
+        obj.addProperty(kind, prop, "VoxInspect", description)
+        setattr(obj, prop, value)
+        obj.setEditorMode(prop, 1)
+    obj.addProperty("App::PropertyFileIncluded", "FullCloud", "VoxInspect", "full cloud (float64 .npy, mm)")
+    fd, tmp = tempfile.mkstemp(suffix=".npy", prefix="voxinspect_cloud_")
+    os.close(fd)
+    try:
+        np.save(tmp, points)
+        obj.FullCloud = tmp
+    finally:
+        os.unlink(tmp)
     return obj
 
 

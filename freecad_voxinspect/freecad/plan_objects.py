@@ -19,7 +19,7 @@ import json
 import math
 
 from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import Stateless, import_freecad
+from freecad_voxinspect.freecad import Stateless, import_freecad, transaction
 from freecad_voxinspect.plan.model import Characteristic, Datum, DatumTarget, Plan, validate_against_faces
 
 GROUP_NAME = "InspectionPlan"
@@ -132,26 +132,11 @@ def _members(group, kind: str) -> list:
     return [o for o in group.Group if getattr(o, "VoxInspectType", None) == kind]
 
 
-def _transaction(doc, name: str):
-    class _T:
-        def __enter__(self):
-            doc.openTransaction(name)
-
-        def __exit__(self, et, ev, tb):
-            if et is None:
-                doc.commitTransaction()
-            else:
-                doc.abortTransaction()
-            return False
-
-    return _T()
-
-
 def write_plan(doc, nominal_obj, plan: Plan):
     """Replace the document's inspection plan by ``plan`` (faces checked against ``nominal_obj``);
     returns the group. One transaction: on any error nothing changes."""
     validate_against_faces(plan, _face_count(nominal_obj))
-    with _transaction(doc, "VoxInspect: inspection plan"):
+    with transaction(doc, "VoxInspect: inspection plan"):
         group = plan_group(doc, create=True)
         for o in list(group.Group):
             group.removeObject(o)
@@ -172,7 +157,7 @@ def add_characteristic(doc, nominal_obj, ch: Characteristic):
     group = plan_group(doc)
     if group is not None and any(o.CharacteristicId == ch.id for o in _members(group, CHAR_TYPE)):
         raise InputError(f"the inspection plan already has a characteristic '{ch.id}'", field="id")
-    with _transaction(doc, f"VoxInspect: add {ch.id}"):
+    with transaction(doc, f"VoxInspect: add {ch.id}"):
         group = plan_group(doc, create=True)
         if "NominalObject" not in group.PropertiesList or group.NominalObject is None:
             _set_group_info(group, nominal_obj, None)
@@ -188,7 +173,7 @@ def remove_characteristic(doc, characteristic) -> None:
     objs = [o for o in _members(group, CHAR_TYPE) if o.CharacteristicId == ident] if group is not None else []
     if not objs:
         raise InputError(f"the inspection plan has no characteristic '{ident}'", field="id")
-    with _transaction(doc, f"VoxInspect: remove {ident}"):
+    with transaction(doc, f"VoxInspect: remove {ident}"):
         for o in objs:
             group.removeObject(o)
             doc.removeObject(o.Name)

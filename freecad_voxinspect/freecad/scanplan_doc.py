@@ -14,14 +14,12 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.freecad import import_freecad, transaction
 from freecad_voxinspect.nominal import Nominal
 from freecad_voxinspect.progress import ProgressFn, null_progress, scaled
 from freecad_voxinspect.scanplan import (ScanPlan, dme_program, plan_scan, plan_summary, plan_to_dict, predict_scan,
@@ -134,8 +132,7 @@ def _remove_tree(doc, obj) -> None:
 def draw_passes(doc, plan: ScanPlan, part_obj=None, *, label: str | None = None):
     """Write the plan into ``doc`` in ONE transaction (one Undo): a "Scan plan" group (replacing an earlier one
     of the same part) with a sub-group per selected orientation and a ``Part::Feature`` per pass; returns it."""
-    doc.openTransaction("VoxInspect: scan plan")
-    try:
+    with transaction(doc, "VoxInspect: scan plan"):
         for old in plan_groups(doc, part_obj):
             _remove_tree(doc, old)
         group = doc.addObject("App::DocumentObjectGroup", "VoxInspectScanPlan")
@@ -185,10 +182,6 @@ def draw_passes(doc, plan: ScanPlan, part_obj=None, *, label: str | None = None)
                 sub.addObject(obj)
                 _style_pass(obj, color)
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
     return group
 
 
@@ -216,9 +209,7 @@ def predict_to_document(doc, part_obj, plan: ScanPlan, *, group=None, seed: int 
                         max_display: int = MAX_DISPLAY, progress: ProgressFn = null_progress) -> tuple:
     """Scan the part virtually along ``plan`` and add the predicted cloud (a scan for Segment/Inspect, full cloud
     kept as .npy) in one transaction, inside the plan ``group`` when given; returns ``(object, coverage)``."""
-    import Points
-
-    from freecad_voxinspect.freecad.importer import display_subset
+    from freecad_voxinspect.freecad.importer import add_cloud_object, display_subset
 
     nominal = nominal if nominal is not None else nominal_of(part_obj)
     points, coverage = predict_scan(nominal, plan, seed=seed, progress=scaled(progress, 0.0, 0.9))
@@ -226,31 +217,16 @@ def predict_to_document(doc, part_obj, plan: ScanPlan, *, group=None, seed: int 
         raise InputError("the plan acquires no points (no passes): nothing to predict")
     progress(0.92, "predicted cloud into the document")
     shown = display_subset(len(points), max_display, seed)
-    doc.openTransaction("VoxInspect: predicted scan")
-    try:
-        obj = doc.addObject("Points::Feature", "PredictedScan")
-        obj.Label = f"Predicted scan {plan.part}"
-        kernel = Points.Points()
-        kernel.addPoints([tuple(p) for p in points[shown].tolist()])
-        obj.Points = kernel
-        for kind, name, value in (("App::PropertyString", "VoxInspectType", PREDICTED_TYPE),
-                                  ("App::PropertyString", "SourceFile", f"predicted:{plan.part}"),
-                                  ("App::PropertyInteger", "PointCount", len(points)),
-                                  ("App::PropertyInteger", "DisplayedPoints", len(shown)),
-                                  ("App::PropertyFloat", "ScaleToMm", 1.0),
-                                  ("App::PropertyFloat", "PredictedCoverage", float(coverage)),
-                                  ("App::PropertyIntegerList", "Orientations", [int(r) for r in plan.order])):
-            obj.addProperty(kind, name, "VoxInspect", name)
-            setattr(obj, name, value)
-            obj.setEditorMode(name, 1)
-        obj.addProperty("App::PropertyFileIncluded", "FullCloud", "VoxInspect", "full cloud (float64 .npy, mm)")
-        fd, tmp = tempfile.mkstemp(suffix=".npy", prefix="voxinspect_predicted_")
-        os.close(fd)
-        try:
-            np.save(tmp, points)
-            obj.FullCloud = tmp
-        finally:
-            os.unlink(tmp)
+    with transaction(doc, "VoxInspect: predicted scan"):
+        props = (("App::PropertyString", "VoxInspectType", PREDICTED_TYPE),
+                 ("App::PropertyString", "SourceFile", f"predicted:{plan.part}"),
+                 ("App::PropertyInteger", "PointCount", len(points)),
+                 ("App::PropertyInteger", "DisplayedPoints", len(shown)),
+                 ("App::PropertyFloat", "ScaleToMm", 1.0),
+                 ("App::PropertyFloat", "PredictedCoverage", float(coverage)),
+                 ("App::PropertyIntegerList", "Orientations", [int(r) for r in plan.order]))
+        obj = add_cloud_object(doc, "PredictedScan", f"Predicted scan {plan.part}", points, shown,
+                               [(kind, name, value, name) for kind, name, value in props])
         if group is not None:
             group.addObject(obj)
         vo = getattr(obj, "ViewObject", None)
@@ -258,10 +234,6 @@ def predict_to_document(doc, part_obj, plan: ScanPlan, *, group=None, seed: int 
             vo.ShapeColor = (0.85, 0.1, 0.45)
             vo.PointSize = 2
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
     progress(1.0, f"predicted coverage {coverage:.1%}")
     return obj, float(coverage)
 

@@ -10,7 +10,7 @@ import FreeCADGui as Gui
 from PySide import QtGui
 
 from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import importer, panels, preferences
+from freecad_voxinspect.freecad import importer, panels, preferences, transaction
 
 PREVIEW_POINTS = 300_000
 
@@ -92,8 +92,7 @@ def write_segmentation(doc, scan_obj, points: np.ndarray, seg, max_display: int 
 
     labels = np.asarray(seg.labels)
     colors = palette(len(seg.clusters))
-    doc.openTransaction("VoxInspect: segmentation")
-    try:
+    with transaction(doc, "VoxInspect: segmentation"):
         group = doc.addObject("App::DocumentObjectGroup", "VoxInspectSegmentation")
         group.Label = f"Segmentation {scan_obj.Label if scan_obj else ''}".strip()
         share = max_display / max(len(points), 1)
@@ -121,10 +120,6 @@ def write_segmentation(doc, scan_obj, points: np.ndarray, seg, max_display: int 
         if scan_obj is not None and scan_obj.ViewObject is not None:
             scan_obj.ViewObject.Visibility = False
         doc.recompute()
-        doc.commitTransaction()
-    except Exception:
-        doc.abortTransaction()
-        raise
     return group
 
 
