@@ -83,3 +83,17 @@ def part_scan(part_nominal):
         return cache[key]
 
     return get
+
+
+@pytest.fixture
+def doc():
+    """A new FreeCAD document with Undo recording on, closed after the test (if the test did not close it)."""
+    from freecad_voxinspect.freecad import import_freecad
+
+    FreeCAD = import_freecad()
+    d = FreeCAD.newDocument("VxTest")
+    d.UndoMode = 1
+    name = d.Name
+    yield d
+    if name in FreeCAD.listDocuments():
+        FreeCAD.closeDocument(name)

@@ -23,16 +23,6 @@ from freecad_voxinspect.freecad.shapes import nominal_from_shape  # noqa: E402
 from freecad_voxinspect.virtualscan import virtual_scan  # noqa: E402
 
 
-@pytest.fixture
-def doc():
-    d = FreeCAD.newDocument("VxApiTest")
-    d.UndoMode = 1
-    name = d.Name
-    yield d
-    if name in FreeCAD.listDocuments():
-        FreeCAD.closeDocument(name)
-
-
 @pytest.fixture(scope="module")
 def gauge_files(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gauge")

@@ -26,16 +26,6 @@ _spec.loader.exec_module(cases)
 
 
 @pytest.fixture
-def doc():
-    d = FreeCAD.newDocument("VxDocTest")
-    d.UndoMode = 1
-    name = d.Name
-    yield d
-    if name in FreeCAD.listDocuments():
-        FreeCAD.closeDocument(name)
-
-
-@pytest.fixture
 def plate(doc):
     obj = doc.addObject("Part::Feature", "Plate")
     obj.Shape = cases.pin_plate()
