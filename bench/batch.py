@@ -11,18 +11,16 @@ bench/out/batch.json.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-# run as a script, bench/ is sys.path[0] and bench/inspect.py would shadow the standard library's inspect
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import common  # noqa: F401 (first: it takes bench/ off sys.path; this folder's inspect.py shadows the stdlib)
 
 import argparse
 import importlib.util
 import json
 import math
 import os
+import sys
 import time
+from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent

@@ -10,6 +10,14 @@ with ``os.wait4`` so wall time and peak RSS (``ru_maxrss``) are that process's a
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+# Run as a script, a benchmark has bench/ as sys.path[0], where bench/inspect.py (the name issue 4 gives it) would
+# shadow the standard library's ``inspect`` for everything imported later. Every script imports this module
+# first, before anything that imports ``inspect``; it takes bench/ off the path.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
 import json
 import math
 import os
@@ -17,10 +25,8 @@ import platform
 import resource
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 

@@ -15,24 +15,16 @@ imports included), peak RSS, and the verdicts with the largest deviation of a me
 
 from __future__ import annotations
 
-import importlib.util
+import common  # first: it takes bench/ off sys.path (this folder's inspect.py shadows the stdlib)
+
+import argparse
+import csv
+import json
 import sys
+import time
 from pathlib import Path
 
-# bench/ must not be on sys.path: this very file would shadow the standard library's ``inspect``.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-_spec = importlib.util.spec_from_file_location("voxinspect_bench_common", _HERE / "common.py")
-common = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = common
-_spec.loader.exec_module(common)
-
-import argparse  # noqa: E402
-import csv  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 SCRIPT = Path(__file__).resolve()
 RUNS = common.OUT / "inspect_runs"

@@ -7,16 +7,13 @@ Run: ``.venv/bin/python bench/plan.py [--cavities 8] [--samples 8000]``
 
 from __future__ import annotations
 
+import common  # noqa: F401 (first: it takes bench/ off sys.path and puts the repository on it)
+
 import argparse
 import sys
 import time
-from pathlib import Path
 
-# run as a script, bench/ is sys.path[0] and bench/inspect.py would shadow the standard library's inspect
-sys.path[:] = [q for q in sys.path if Path(q or ".").resolve() != Path(__file__).resolve().parent]
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from freecad_voxinspect.freecad import import_freecad  # noqa: E402
+from freecad_voxinspect.freecad import import_freecad
 
 
 def pin_plate(cols: int = 16, rows: int = 10, pitch: float = 6.0, thick: float = 4.0):

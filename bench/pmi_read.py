@@ -6,6 +6,8 @@ Usage: ``.venv/bin/python bench/pmi_read.py [--repeat 3]``. Prints, per file, th
 
 from __future__ import annotations
 
+import common  # noqa: F401 (first: it takes bench/ off sys.path and puts the repository on it)
+
 import argparse
 import os
 import subprocess
@@ -15,9 +17,6 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 NIST = REPO.parent / "shared" / "data" / "nist-pmi" / "NIST_CTC_STEP_PMI"
-# run as a script, bench/ is sys.path[0] and bench/inspect.py would shadow the standard library's inspect
-sys.path[:] = [q for q in sys.path if Path(q or ".").resolve() != Path(__file__).resolve().parent]
-sys.path.insert(0, str(REPO))
 
 
 def main() -> int:

@@ -33,26 +33,18 @@ Table on stdout and as markdown in bench/out/segment.md (raw figures in bench/ou
 
 from __future__ import annotations
 
-import importlib.util
+import common  # first: it takes bench/ off sys.path (this folder's inspect.py shadows the stdlib)
+
+import argparse
+import json
+import os
+import re
+import shutil
 import sys
+import time
 from pathlib import Path
 
-# bench/ must not be on sys.path: bench/inspect.py would shadow the standard library's ``inspect``.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-_spec = importlib.util.spec_from_file_location("voxinspect_bench_common", _HERE / "common.py")
-common = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = common
-_spec.loader.exec_module(common)
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import os  # noqa: E402
-import re  # noqa: E402
-import shutil  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 SCRIPT = Path(__file__).resolve()
 RUNS = common.OUT / "segment_runs"
