@@ -4,44 +4,15 @@ Reads the job (JSON, path in $VOXINSPECT_GUI_JOB), goes through the workbench's 
 saw to job["result"] after every step (so a crash still leaves evidence); pytest asserts on that file.
 """
 
-import importlib.util
-import json
 import os
 import sys
 import time
-import traceback
 
 from PySide import QtCore
 
-JOB = json.load(open(os.environ["VOXINSPECT_GUI_JOB"]))
-OUT = {"steps": [], "errors": {}}
-
-
-def save():
-    with open(JOB["result"], "w") as fh:
-        json.dump(OUT, fh, indent=1, default=str)
-
-
-def step(fn):
-    def run():
-        t0 = time.time()
-        try:
-            fn()
-            OUT["steps"].append(fn.__name__)
-        except Exception:  # noqa: BLE001 (reported to pytest)
-            OUT["errors"][fn.__name__] = traceback.format_exc()
-        OUT.setdefault("times", {})[fn.__name__] = round(time.time() - t0, 2)
-        save()
-    run.__name__ = fn.__name__
-    return run
-
-
-def _cases():
-    spec = importlib.util.spec_from_file_location("vx_cases", os.path.join(os.path.dirname(JOB["script"]), "cases.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
+sys.path.insert(0, os.path.dirname(__file__))  # flow.py and cases.py beside this script
+import cases  # noqa: E402
+from flow import JOB, OUT, run, step  # noqa: E402
 
 S = {}  # state shared by the steps
 
@@ -86,7 +57,6 @@ def synthetic_results():
     import FreeCAD as App
     import FreeCADGui as Gui
 
-    cases = _cases()
     from freecad_voxinspect.freecad import document
 
     doc = App.newDocument("PinPlate")
@@ -150,7 +120,6 @@ def screenshot():
     import FreeCADGui as Gui
     from PySide import QtGui
 
-    cases = _cases()
     view = Gui.ActiveDocument.ActiveView
     Gui.ActiveDocument.activeView().viewIsometric()
     for note in S["doc"].Objects:
@@ -274,9 +243,6 @@ def lever_inspection():
     lever.Shape = parts.build_part("latching_lever")[0]
     doc.recompute()
     S["lever"] = lever
-    if importlib.util.find_spec("freecad_voxinspect.inspect") is None:
-        OUT["lever"] = {"skipped": "freecad_voxinspect.inspect not there yet: synthetic results instead"}
-        return
     Gui.Selection.clearSelection()
     Gui.Selection.addSelection(lever)
     Gui.runCommand("VoxInspect_Inspect")  # through the panel: scan = the imported scan object, plan = the file
@@ -345,9 +311,6 @@ def segment_panel():
 
 @step
 def plan_panel():
-    if importlib.util.find_spec("freecad_voxinspect.freecad.plan_objects") is None:
-        OUT["plan"] = {"skipped": "plan_objects not there yet"}
-        return
     import FreeCAD as App
 
     from freecad_voxinspect.freecad.panels.plan import PlanPanel, suggest_nominal
@@ -356,7 +319,7 @@ def plan_panel():
     App.setActiveDocument(S["lever_doc"].Name)
     panel = PlanPanel()
     n = panel.import_file(JOB["plan"])
-    pins = _cases().find_faces(S["lever"].Shape, "Cylinder", 1.0)
+    pins = cases.find_faces(S["lever"].Shape, "Cylinder", 1.0)
     nominal = suggest_nominal(S["lever"].Shape, pins[:1], "diameter")
     panel.add(Characteristic("D3", "diameter", (pins[0],), nominal, -0.01, 0.01))
     rows = panel.table.rowCount()
@@ -444,21 +407,5 @@ def cancel():
                      "groups": [g.ResultName for g in document.result_groups(doc)]}
 
 
-def main():
-    import FreeCAD as App
-    import FreeCADGui as Gui
-
-    try:
-        for fn in (workbench, synthetic_results, results_panel, screenshot, drawing, undo, headless_document,
-                   import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel):
-            fn()
-        OUT["done"] = True
-        save()
-    finally:
-        for name in list(App.listDocuments()):
-            App.closeDocument(name)
-        QtCore.QTimer.singleShot(0, Gui.getMainWindow().close)
-        QtCore.QTimer.singleShot(5000, lambda: os._exit(3))
-
-
-QtCore.QTimer.singleShot(0, main)
+run([workbench, synthetic_results, results_panel, screenshot, drawing, undo, headless_document,
+     import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel])

@@ -7,35 +7,16 @@ take a screenshot of the 3D view with the passes (and one without them) and grab
 to job["result"] (JSON, written after every step) and the images to job["artifacts"].
 """
 
-import json
 import os
+import sys
 import time
-import traceback
 
 from PySide import QtCore
 
-JOB = json.load(open(os.environ["VOXINSPECT_GUI_JOB"]))
-OUT = {"steps": [], "errors": {}, "times": {}}
+sys.path.insert(0, os.path.dirname(__file__))  # flow.py beside this script
+from flow import JOB, OUT, run, step  # noqa: E402
+
 S = {}  # state shared by the steps
-
-
-def save():
-    with open(JOB["result"], "w") as fh:
-        json.dump(OUT, fh, indent=1, default=str)
-
-
-def step(fn):
-    def run():
-        t0 = time.time()
-        try:
-            fn()
-            OUT["steps"].append(fn.__name__)
-        except Exception:  # noqa: BLE001 (reported to pytest)
-            OUT["errors"][fn.__name__] = traceback.format_exc()
-        OUT["times"][fn.__name__] = round(time.time() - t0, 2)
-        save()
-    run.__name__ = fn.__name__
-    return run
 
 
 def _process(ms=50):
@@ -320,21 +301,5 @@ def close_panel():
                      "simulator_stopped": panel.simulator is not None and not panel.simulator._thread.is_alive()}
 
 
-def main():
-    import FreeCAD as App
-    import FreeCADGui as Gui
-
-    try:
-        for fn in (workbench, open_panel, plan_four_cavities, toggle_orientation, export, send_to_simulator,
-                   stop_and_resume, predict, screenshots, undo_in_gui, close_panel):
-            fn()
-        OUT["done"] = True
-        save()
-    finally:
-        for name in list(App.listDocuments()):
-            App.closeDocument(name)
-        QtCore.QTimer.singleShot(0, Gui.getMainWindow().close)
-        QtCore.QTimer.singleShot(5000, lambda: os._exit(3))
-
-
-QtCore.QTimer.singleShot(0, main)
+run([workbench, open_panel, plan_four_cavities, toggle_orientation, export, send_to_simulator,
+     stop_and_resume, predict, screenshots, undo_in_gui, close_panel])

@@ -5,13 +5,10 @@ it saw to a JSON file; images (3D view with and without the passes, panel grabs)
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from gui_harness import run_flow
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -21,23 +18,8 @@ ARTIFACTS = REPO / "tests" / "artifacts" / "scanplan"
 @pytest.fixture(scope="module")
 def gui(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("scanplan_gui")
-    home = tmp / "home"
-    subprocess.run([sys.executable, "-m", "freecad_voxinspect.install", "--home", str(home)], check=True,
-                   cwd=REPO, capture_output=True)
-    if ARTIFACTS.exists():
-        shutil.rmtree(ARTIFACTS)
-    ARTIFACTS.mkdir(parents=True)
-    job = {"result": str(tmp / "result.json"), "artifacts": str(ARTIFACTS), "tmp": str(tmp)}
-    (tmp / "job.json").write_text(json.dumps(job))
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
-    env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_GUI_JOB=str(tmp / "job.json"))
-    proc = subprocess.run(["timeout", "150", "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
-                           str(HERE / "scanplan_flow.py")], env=env, cwd=tmp, capture_output=True, text=True,
-                          timeout=170)
-    (ARTIFACTS / "freecad_stdout.txt").write_text(proc.stdout + "\n--- stderr ---\n" + proc.stderr)
-    assert Path(job["result"]).exists(), f"the GUI script wrote nothing (rc {proc.returncode}): {proc.stderr[-2000:]}"
-    out = json.loads(Path(job["result"]).read_text())
-    out["_rc"], out["_tmp"] = proc.returncode, str(tmp)
+    out = run_flow("scanplan_flow.py", tmp, ARTIFACTS, 150)
+    out["_tmp"] = str(tmp)
     return out
 
 

@@ -4,16 +4,14 @@ to a JSON file and the images to tests/artifacts/gui/ (screenshots of the 3D vie
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
+import cases
 import numpy as np
 import pytest
+from gui_harness import run_flow
 
 from freecad_voxinspect.freecad import import_freecad
 
@@ -25,12 +23,6 @@ from freecad_voxinspect.freecad import document, preferences  # noqa: E402
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 ARTIFACTS = REPO / "tests" / "artifacts" / "gui"
-
-_spec = importlib.util.spec_from_file_location("vx_cases", HERE / "cases.py")
-cases = importlib.util.module_from_spec(_spec)
-sys.modules["vx_cases"] = cases
-_spec.loader.exec_module(cases)
-
 
 def _headless_fcstd(path: Path) -> None:
     doc = FreeCAD.newDocument("HeadlessResults")
@@ -60,29 +52,13 @@ def _lever_inputs(tmp: Path) -> dict:
 @pytest.fixture(scope="module")
 def gui(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gui")
-    home = tmp / "home"
-    subprocess.run([sys.executable, "-m", "freecad_voxinspect.install", "--home", str(home)], check=True,
-                   cwd=REPO, capture_output=True)
-    if ARTIFACTS.exists():
-        shutil.rmtree(ARTIFACTS)
-    ARTIFACTS.mkdir(parents=True)
     _headless_fcstd(tmp / "headless.FCStd")
     lever = _lever_inputs(tmp)
-    job = {"result": str(tmp / "result.json"), "artifacts": str(ARTIFACTS), "repo": str(REPO),
-           "script": str(HERE / "gui_flow.py"), "headless_fcstd": str(tmp / "headless.FCStd"),
-           "max_display": lever["n_points"] // 3, **lever}
-    (tmp / "job.json").write_text(json.dumps(job))
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
-    env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_GUI_JOB=str(tmp / "job.json"))
-    proc = subprocess.run(["timeout", "180", "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
-                           str(HERE / "gui_flow.py")], env=env, cwd=tmp, capture_output=True, text=True, timeout=200)
-    (ARTIFACTS / "freecad_stdout.txt").write_text(proc.stdout + "\n--- stderr ---\n" + proc.stderr)
-    assert Path(job["result"]).exists(), f"the GUI script wrote nothing (rc {proc.returncode}): {proc.stderr[-2000:]}"
-    out = json.loads(Path(job["result"]).read_text())
+    out = run_flow("gui_flow.py", tmp, ARTIFACTS, 180, repo=str(REPO), headless_fcstd=str(tmp / "headless.FCStd"),
+                   max_display=lever["n_points"] // 3, **lever)
     for pdf in ARTIFACTS.glob("*.pdf"):
         subprocess.run(["pdftoppm", "-png", "-r", "60", "-singlefile", str(pdf), str(pdf.with_suffix(""))],
                        check=True, capture_output=True)
-    out["_rc"] = proc.returncode
     return out
 
 
@@ -205,8 +181,6 @@ def test_segment_panel_previews_and_applies(gui):
 def test_lever_inspection_rejects_the_pin(gui):
     _no_error(gui, "lever_inspection")
     lever = gui["lever"]
-    if "skipped" in lever:
-        pytest.fail(lever["skipped"])
     assert lever["scan_input"] == "lever_cavity_1" and lever["table_rows"] == 5 and lever["progress"] == 100
     assert lever["verdicts"]["D1"] == "reject" and lever["verdicts"]["D2"] == "accept"
     assert lever["values"]["D1"] == pytest.approx(2.0, abs=0.005)
@@ -228,8 +202,6 @@ def test_commands_open_panels_and_preferences_round_trip(gui):
 def test_plan_panel(gui):
     _no_error(gui, "plan_panel")
     p = gui["plan"]
-    if "skipped" in p:
-        pytest.fail(p["skipped"])
     assert p["imported"] == 5 and p["rows_after_add"] == 6 and p["rows_after_delete"] == 5
     assert p["suggested_pin"] == pytest.approx(2.0)
     d = p["dialog"]
