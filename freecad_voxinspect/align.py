@@ -279,24 +279,23 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
     return _about(w / theta, theta)
 
 
-def icp_point_to_plane(source: np.ndarray, target_points: np.ndarray, target_normals: np.ndarray, tree,
-                       init: np.ndarray, distances: tuple, max_iteration: int = 30,
-                       relative: float = 1e-7) -> np.ndarray:
+def icp_point_to_plane(source: np.ndarray, target: SurfaceSamples, init: np.ndarray, distances: tuple,
+                       max_iteration: int = 30, relative: float = 1e-7) -> np.ndarray:
     """Robust point-to-plane ICP: for each correspondence distance in turn, Gauss–Newton steps on the
     Tukey-weighted residuals (p − q)·n of nearest-sample pairs within that distance (Tukey's k = the
     distance), linearised in a small rotation ω and translation t: r + (p×n)·ω + n·t. The same algorithm as
     open3d's ``registration_icp`` with ``TukeyLoss`` (checked against it in the tests), in numpy on the
-    k-d tree the alignment already holds: deterministic, and no 1 s open3d import on the inspection path."""
+    samples' k-d tree: deterministic, and no 1 s open3d import on the inspection path."""
     T = np.array(init, dtype=np.float64)
     for dist in distances:
         prev = None
         for _ in range(max_iteration):
             moved = source @ T[:3, :3].T + T[:3, 3]
-            d, idx = tree.query(moved, k=1, distance_upper_bound=dist, workers=-1)
+            d, idx = target.tree.query(moved, k=1, distance_upper_bound=dist, workers=-1)
             ok = np.isfinite(d)
             if ok.sum() < 6:
                 break
-            p, q, n = moved[ok], target_points[idx[ok]], target_normals[idx[ok]]
+            p, q, n = moved[ok], target.points[idx[ok]], target.normals[idx[ok]]
             r = np.einsum("ij,ij->i", p - q, n)
             w = np.clip(1.0 - (r / dist) ** 2, 0.0, None) ** 2
             a = np.hstack([np.cross(p, n), n])
@@ -316,13 +315,10 @@ def icp_point_to_plane(source: np.ndarray, target_points: np.ndarray, target_nor
     return T
 
 
-def residuals(points: np.ndarray, target: SurfaceSamples, T: np.ndarray, tree=None) -> tuple:
+def residuals(points: np.ndarray, target: SurfaceSamples, T: np.ndarray) -> tuple:
     """Point-to-plane residuals of transformed points against their nearest nominal sample, and that distance."""
-    from scipy.spatial import cKDTree
-
-    tree = tree or cKDTree(target.points)
     moved = points @ T[:3, :3].T + T[:3, 3]
-    dist, idx = tree.query(moved, k=1, workers=-1)
+    dist, idx = target.tree.query(moved, k=1, workers=-1)
     return np.einsum("ij,ij->i", moved - target.points[idx], target.normals[idx]), dist
 
 
@@ -358,20 +354,16 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
     progress(0.4, "coarse alignment")
     rng = np.random.default_rng(seed)
     source = points if len(points) <= 20_000 else points[np.sort(rng.choice(len(points), 20_000, replace=False))]
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(samples.points)
     spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
     inlier = max(3.0 * float(segmentation.sigma), 0.01)
     step = max(1, len(samples) // 60_000)  # point-to-plane ICP needs normals, not density
     coarse = SurfaceSamples(np.ascontiguousarray(samples.points[::step]), np.ascontiguousarray(samples.normals[::step]),
                             samples.face[::step])
-    coarse_tree = cKDTree(coarse.points)
     coarse_spacing = spacing * np.sqrt(step)
     quick = source[:: max(1, len(source) // 5000)]  # candidates are told apart on 5 000 points
 
     def evaluate(T, pts):
-        res, dist = residuals(pts, samples, T, tree)
+        res, dist = residuals(pts, samples, T)
         ok = (np.abs(res) <= inlier) & (dist <= 3 * spacing + inlier)
         return float(ok.mean()), (float(np.sqrt(np.mean(res[ok] ** 2))) if ok.any() else float("inf"))
 
@@ -384,15 +376,14 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         seen.append((R, t))
         init = np.eye(4)
         init[:3, :3], init[:3, 3] = R, t
-        T = icp_point_to_plane(quick, coarse.points, coarse.normals, coarse_tree, init, (3 * tol, tol, 0.1))
+        T = icp_point_to_plane(quick, coarse, init, (3 * tol, tol, 0.1))
         fitness, rms = evaluate(T, quick)
         results.append([fitness, -rms, score, T, rms])
     if results:
         # only the winner is refined on the full subsample, at the final correspondence distance
         results.sort(key=lambda r: (round(r[0], 2), r[2], r[1]), reverse=True)
         best = results[0]
-        best[3] = icp_point_to_plane(source, coarse.points, coarse.normals, coarse_tree, best[3],
-                                     (0.1, max(0.03, 2 * coarse_spacing)))
+        best[3] = icp_point_to_plane(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)))
         best[0], best[4] = evaluate(best[3], source)
         best[1] = -best[4]
     if not results:

@@ -106,10 +106,9 @@ def nearest_samples(points: np.ndarray, samples: SurfaceSamples, reach: float,
 
     ``order`` (e.g. the segmentation's voxel order) makes consecutive queries spatial neighbours, which
     keeps the k-d tree walk in cache (~25 % faster on 10^6 points); the bound prunes far branches."""
-    tree = cKDTree(samples.points)
     if order is None:
-        return tree.query(points, k=1, workers=-1, distance_upper_bound=reach)
-    d, i = tree.query(np.take(points, order, axis=0), k=1, workers=-1, distance_upper_bound=reach)
+        return samples.tree.query(points, k=1, workers=-1, distance_upper_bound=reach)
+    d, i = samples.tree.query(np.take(points, order, axis=0), k=1, workers=-1, distance_upper_bound=reach)
     dist, nearest = np.empty_like(d), np.empty_like(i)
     dist[order], nearest[order] = d, i
     return dist, nearest

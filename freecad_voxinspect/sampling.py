@@ -15,6 +15,7 @@ lie up to the deflection (0.02 mm by default) beyond the true edge, always on th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterator, Optional, Sequence
 
 import numpy as np
@@ -36,6 +37,13 @@ class SurfaceSamples:
 
     def __len__(self) -> int:
         return len(self.points)
+
+    @cached_property
+    def tree(self):
+        """k-d tree of the points, built once and shared by the alignment and the matching."""
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.points)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,6 @@
 """The fine alignment's point-to-plane ICP against open3d's registration_icp (same algorithm, same loss)."""
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from freecad_voxinspect.align import icp_point_to_plane
@@ -21,7 +20,7 @@ def test_icp_matches_open3d_and_recovers_the_motion(part_nominal):
     truth[:3, 3] = [0.05, -0.04, 0.03]
     moved = scan @ truth[:3, :3].T + truth[:3, 3]  # scan pose; ICP must bring it back: T ≈ truth⁻¹
     distances = (0.6, 0.2, 0.1)
-    ours = icp_point_to_plane(moved, target.points, target.normals, cKDTree(target.points), np.eye(4), distances)
+    ours = icp_point_to_plane(moved, target, np.eye(4), distances)
 
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(moved))
     tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target.points))
@@ -38,5 +37,5 @@ def test_icp_matches_open3d_and_recovers_the_motion(part_nominal):
     assert np.abs(ours - back).max() < 5e-4  # noise-limited (measured 1.3e-4)
     assert np.abs(ours - ref).max() < 1e-7   # the same minimum as open3d's (measured 6e-9)
     # deterministic: the same input gives the same transform, bit for bit
-    again = icp_point_to_plane(moved, target.points, target.normals, cKDTree(target.points), np.eye(4), distances)
+    again = icp_point_to_plane(moved, target, np.eye(4), distances)
     assert np.array_equal(ours, again)
