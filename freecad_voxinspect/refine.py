@@ -94,11 +94,7 @@ def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, 
         pc.append(voxel_owner[owned[ok]])
     pv, pc = np.concatenate(pv), np.concatenate(pc)
     width = len(surfaces) + 1
-    pair = pv.astype(np.int64) * width + pc
-    if len(grid.keys) * width <= 64_000_000:  # sorted unique keys by a bincount: O(pairs + key space)
-        pair = np.flatnonzero(np.bincount(pair, minlength=len(grid.keys) * width))
-    else:
-        pair = np.unique(pair)
+    pair, _ = unique_keys(pv.astype(np.int64) * width + pc, len(grid.keys) * width)
     pv, pc = pair // width, pair % width
     ncand = np.bincount(pv, minlength=len(grid.keys))
     if sorted_points is None:
@@ -156,17 +152,21 @@ def refit(points: np.ndarray, labels: np.ndarray, surfaces: list) -> list:
     return out
 
 
-def voxel_label_counts(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> tuple:
-    """(keys voxel·n_surfaces + label, counts) of the labelled points, sorted by key: a bincount when the key
-    space is small (O(N)), else a sort."""
-    ok = labels >= 0
-    key = grid.point_voxel[ok].astype(np.int64) * n_surfaces + labels[ok]
-    space = len(grid.keys) * max(n_surfaces, 1)
+def unique_keys(key: np.ndarray, space: int) -> tuple:
+    """(sorted unique keys, their counts) of non-negative integer keys below ``space``: a bincount when the key
+    space is small (O(N + space)), else a sort."""
     if space <= 64_000_000:
         counts = np.bincount(key, minlength=space)
         uniq = np.flatnonzero(counts)
         return uniq, counts[uniq]
     return np.unique(key, return_counts=True)
+
+
+def voxel_label_counts(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> tuple:
+    """(keys voxel·n_surfaces + label, counts) of the labelled points, sorted by key."""
+    ok = labels >= 0
+    key = grid.point_voxel[ok].astype(np.int64) * n_surfaces + labels[ok]
+    return unique_keys(key, len(grid.keys) * max(n_surfaces, 1))
 
 
 def _touching_pairs(labels: np.ndarray, grid: VoxelGrid, n_surfaces: int) -> set:
