@@ -2,4 +2,4 @@
 # FreeCAD runs this file with the Mod folder (this repository) on sys.path.
 import FreeCAD
 
-FreeCAD.addImportType("VoxInspect scan (*.ply *.pcd *.xyz *.asc *.pts *.e57)", "freecad_voxinspect.freecad.importer")
+FreeCAD.addImportType("VoxInspect scan (*.ply *.pcd *.xyz *.asc *.pts *.e57)", "freecad_voxinspect.workbench.app.importer")

@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     ap.add_argument("--regenerate", action="store_true")
     args = ap.parse_args(argv)
 
-    from freecad_voxinspect.batch import run_batch
+    from freecad_voxinspect.pipeline.batch import run_batch
 
     cases = _cases()
     data = generate(cases, args.cavities, args.points, args.regenerate)

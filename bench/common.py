@@ -84,7 +84,7 @@ _SHAPES: dict = {}
 def part_shape(part: str):
     """The builtin FreeCAD solid of ``part`` (cached)."""
     if part not in _SHAPES:
-        from freecad_voxinspect.freecad.parts import build_part
+        from freecad_voxinspect.workbench.app.parts import build_part
 
         _SHAPES[part] = build_part(part)[0]
     return _SHAPES[part]
@@ -93,7 +93,7 @@ def part_shape(part: str):
 def part_nominal(part: str):
     """The ``Nominal`` of a builtin part (cached)."""
     if part not in _NOMINALS:
-        from freecad_voxinspect.freecad.shapes import nominal_from_shape
+        from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
 
         _NOMINALS[part] = nominal_from_shape(part_shape(part), name=part)
     return _NOMINALS[part]
@@ -101,7 +101,7 @@ def part_nominal(part: str):
 
 def part_step(part: str) -> Path:
     """The part as STEP in bench/out/clouds (written once)."""
-    from freecad_voxinspect.freecad.parts import save_step
+    from freecad_voxinspect.workbench.app.parts import save_step
 
     path = CLOUDS / f"{part}.step"
     if not path.is_file():
@@ -133,7 +133,7 @@ class Cloud:
 
 def _calibration(part: str) -> tuple:
     """(spacing, points) of a small scan: N·spacing² is ~constant for a part."""
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     nominal = part_nominal(part)
     area = sum(f.area for f in nominal.faces)
@@ -152,8 +152,8 @@ def cloud(part: str, target: int, regenerate: bool = False, log=print) -> Cloud:
         meta = json.loads(mfile.read_text())
         if {k: meta.get(k) for k in want} == want:
             return Cloud(part, target, ply, face_npy, meta)
-    from freecad_voxinspect.cloud import write_cloud
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     CLOUDS.mkdir(parents=True, exist_ok=True)
     s0, n0 = _calibration(part)

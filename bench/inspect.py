@@ -74,7 +74,7 @@ def worker(argv: list) -> int:
     """``--worker CAD SCAN PLAN RESULTS.json INFO.json``: inspect_files, then write results.json as the CLI does."""
     cad, scan, plan, out, info_path = argv[:5]
     t0 = time.perf_counter()
-    from freecad_voxinspect.inspect import inspect_files
+    from freecad_voxinspect.pipeline.inspection import inspect_files
 
     t_import = time.perf_counter() - t0
     t1 = time.perf_counter()

@@ -13,7 +13,7 @@ import argparse
 import sys
 import time
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 
 def pin_plate(cols: int = 16, rows: int = 10, pitch: float = 6.0, thick: float = 4.0):
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=8000)
     args = ap.parse_args(argv)
 
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
     from freecad_voxinspect.scanplan import plan_scan, predict_scan
     from freecad_voxinspect.scanplan.program import dme_program
 

@@ -115,7 +115,7 @@ def open3d_segment(points: np.ndarray, spacing: float, sigma: float, seed: int =
 def worker(argv: list) -> int:
     """``--worker voxinspect|open3d PLY LABELS.npy OUT.json [SPACING SIGMA SEED]``: read, segment, save labels."""
     tool, ply, labels_path, json_path = argv[:4]
-    from freecad_voxinspect.cloud import read_cloud
+    from freecad_voxinspect.cloud.io import read_cloud
 
     t0 = time.perf_counter()
     points = read_cloud(ply)
@@ -123,7 +123,7 @@ def worker(argv: list) -> int:
     info = {"tool": tool, "points": int(len(points)), "read_s": t_read}
     t1 = time.perf_counter()
     if tool == "voxinspect":
-        from freecad_voxinspect.segment import segment
+        from freecad_voxinspect.segment.pipeline import segment
 
         seg = segment(points, seed=0)
         labels = seg.labels
@@ -196,7 +196,7 @@ def cloudcompare_labels(points: np.ndarray, out_dir: Path) -> tuple:
     """Per-point labels from CloudCompare's per-shape clouds (nearest input point); (labels, max distance, shapes)."""
     from scipy.spatial import cKDTree
 
-    from freecad_voxinspect.cloud import read_cloud
+    from freecad_voxinspect.cloud.io import read_cloud
 
     labels = np.full(len(points), -1, dtype=np.int32)
     files = sorted(out_dir.glob("*.ply"))
@@ -235,7 +235,7 @@ def measure_cloudcompare(cl: common.Cloud, face: np.ndarray, timeout: float, mem
     processed = float(m.group(1)) if m else None
     load = float(mb.group(1)) if mb and base.ok else None
     core = processed - load if processed is not None and load is not None else processed
-    from freecad_voxinspect.cloud import read_cloud
+    from freecad_voxinspect.cloud.io import read_cloud
 
     labels, worst, kinds = cloudcompare_labels(read_cloud(cl.ply), out_dir)
     np.save(RUNS / f"{stem}_labels.npy", labels)
@@ -263,7 +263,7 @@ def real_clouds(sets: list) -> list:
     """The Fit4CAD / DESICOS clouds as cached PLY + face labels (``common.Cloud``; part = the cloud's name)."""
     from scipy.spatial import cKDTree
 
-    from freecad_voxinspect.cloud import write_cloud
+    from freecad_voxinspect.cloud.io import write_cloud
 
     data = _segment_data()
     if not data.available():

@@ -35,7 +35,7 @@ A,datum,Face3,,,,
 
 
 def _lever(pin1_d: float = 2.0):
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
     import Part
@@ -82,8 +82,9 @@ def main():
     try:
         Gui.activateWorkbench("VoxInspectWorkbench")
         doc = App.openDocument(JOB["fcstd"])
-        from freecad_voxinspect.freecad import api, document
-        from freecad_voxinspect.freecad import preferences, viewproviders
+        from freecad_voxinspect.workbench.app import api, document
+        from freecad_voxinspect.workbench.app import preferences
+        from freecad_voxinspect.workbench.gui import viewproviders
         colors = preferences.verdict_colors()
         for g in document.result_groups(doc):
             document.apply_face_colors(g)
@@ -149,14 +150,14 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
-    from freecad_voxinspect.cloud import write_cloud
-    from freecad_voxinspect.commands.inspect import write_csv
-    from freecad_voxinspect.commands.segment import format_table
-    from freecad_voxinspect.freecad.parts import save_step
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
-    from freecad_voxinspect.inspect import inspect_files
-    from freecad_voxinspect.segment import segment
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.cli.inspect import write_csv
+    from freecad_voxinspect.cli.segment import format_table
+    from freecad_voxinspect.workbench.app.parts import save_step
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+    from freecad_voxinspect.pipeline.inspection import inspect_files
+    from freecad_voxinspect.segment.pipeline import segment
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     print("1. sample part: latching lever 40×16×2 with two Ø2 pins and a Ø3 hole")
     step = save_step(_lever(), out / "lever.step")
@@ -189,10 +190,10 @@ def main(argv=None) -> int:
         print(f"   {c['id']:6} {c['characteristic']:12} {val:>9} {u:12} {lim:18} {c['verdict']}")
 
     print("5. results into a FreeCAD document")
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
-    from freecad_voxinspect.freecad import api
+    from freecad_voxinspect.workbench.app import api
 
     doc = FreeCAD.newDocument("LeverInspection")
     part = api.load_part(doc, out / "lever.step", name="Lever")

@@ -14,7 +14,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
-from freecad_voxinspect.errors import VoxInspectError
+from freecad_voxinspect.common.errors import VoxInspectError
 
 MOD_NAME = "VoxInspect"
 PTH_NAME = "voxinspect_venv.pth"

@@ -51,7 +51,7 @@ def shared_path(rel: str) -> Path:
 @pytest.fixture(scope="session")
 def part_shape():
     """Factory ``part_shape(name) -> (Part.Shape, truth dict)`` for the builtin parts, cached per name."""
-    from freecad_voxinspect.freecad.parts import build_part
+    from freecad_voxinspect.workbench.app.parts import build_part
 
     cache: dict = {}
 
@@ -66,7 +66,7 @@ def part_shape():
 @pytest.fixture(scope="session")
 def part_nominal(part_shape):
     """Factory ``part_nominal(name, deflection=0.02) -> Nominal`` for the builtin parts, cached."""
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
 
     cache: dict = {}
 
@@ -82,7 +82,7 @@ def part_nominal(part_shape):
 @pytest.fixture(scope="session")
 def part_scan(part_nominal):
     """Factory ``part_scan(name, **virtual_scan_kwargs) -> VirtualScan``, cached per (name, arguments)."""
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     cache: dict = {}
 
@@ -110,7 +110,7 @@ def part_scan(part_nominal):
 @pytest.fixture
 def doc():
     """A new FreeCAD document with Undo recording on, closed after the test (if the test did not close it)."""
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
     d = FreeCAD.newDocument("VxTest")

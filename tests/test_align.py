@@ -3,8 +3,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from freecad_voxinspect.align import icp_point_to_plane
-from freecad_voxinspect.sampling import sample_surface
+from freecad_voxinspect.register.align import icp_point_to_plane
+from freecad_voxinspect.nominal.sampling import sample_surface
 
 
 def test_icp_matches_open3d_and_recovers_the_motion(part_nominal):
@@ -57,7 +57,7 @@ def test_icp_never_returns_a_non_finite_transform(part_nominal):
 def _scan_features(nominal, T, slide: float):
     """The nominal's plane/cylinder features as a scan at pose ``scan = T·cad`` would give them, each point slid
     ``slide`` mm along its face (a cluster's foot point is anywhere on the face)."""
-    from freecad_voxinspect.align import _Feature, nominal_features
+    from freecad_voxinspect.register.align import _Feature, nominal_features
 
     R, t = T[:3, :3], T[:3, 3]
     out = []
@@ -73,8 +73,8 @@ def test_drafted_faces_vote_the_right_translation(part_nominal):
     """Draft box (1° drafts): with the right rotation, the translation voted from plane offsets is exact however
     far along its face a scan feature's point lies (voting e·Δp was off by tan 1° × that distance: 5 mm wrong
     for the draft box's scan, ICP then failed and the pose was refused)."""
-    from freecad_voxinspect.align import _vote_translation, dominant_directions, frame_from_directions
-    from freecad_voxinspect.align import nominal_features
+    from freecad_voxinspect.register.align import _vote_translation, dominant_directions, frame_from_directions
+    from freecad_voxinspect.register.align import nominal_features
 
     nominal = part_nominal("draft_box")
     nom = nominal_features(nominal)
@@ -90,7 +90,7 @@ def test_drafted_faces_vote_the_right_translation(part_nominal):
 
 def test_snap_rotation_removes_a_small_rotation_error(part_nominal):
     """A candidate rotation 2° off (from the IRS of a drafted, filleted box) is snapped onto the faces."""
-    from freecad_voxinspect.align import nominal_features, snap_rotation
+    from freecad_voxinspect.register.align import nominal_features, snap_rotation
 
     nominal = part_nominal("draft_box")
     nom = nominal_features(nominal)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from freecad_voxinspect.errors import InputError, VoxInspectError
+from freecad_voxinspect.common.errors import InputError, VoxInspectError
 from freecad_voxinspect.plan.ap242 import TOLERANCE_TYPES, read_ap242, read_ap242_detailed
 from freecad_voxinspect.plan.model import validate_against_faces
 
@@ -315,7 +315,7 @@ def test_face_order_agrees_with_freecad():
     from OCP.BRepGProp import BRepGProp
     from OCP.GProp import GProp_GProps
 
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     import_freecad()
     import Part

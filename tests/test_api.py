@@ -9,17 +9,17 @@ import json
 import numpy as np
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 import Part  # noqa: E402,F401
 
-from freecad_voxinspect.cloud import write_cloud  # noqa: E402
-from freecad_voxinspect.errors import InputError, VoxInspectError  # noqa: E402
-from freecad_voxinspect.freecad import api, document, importer  # noqa: E402
-from freecad_voxinspect.freecad.parts import build_part, save_step  # noqa: E402
-from freecad_voxinspect.freecad.shapes import nominal_from_shape  # noqa: E402
-from freecad_voxinspect.virtualscan import virtual_scan  # noqa: E402
+from freecad_voxinspect.cloud.io import write_cloud  # noqa: E402
+from freecad_voxinspect.common.errors import InputError, VoxInspectError  # noqa: E402
+from freecad_voxinspect.workbench.app import api, document, importer  # noqa: E402
+from freecad_voxinspect.workbench.app.parts import build_part, save_step  # noqa: E402
+from freecad_voxinspect.workbench.app.shapes import nominal_from_shape  # noqa: E402
+from freecad_voxinspect.cloud.virtualscan import virtual_scan  # noqa: E402
 
 from conftest import NIST  # noqa: E402
 
@@ -146,7 +146,7 @@ def test_units_check():
 
 
 def test_default_plan_is_the_documents_plan_group(doc, gauge_files):
-    from freecad_voxinspect.freecad import plan_objects
+    from freecad_voxinspect.workbench.app import plan_objects
     from freecad_voxinspect.plan.model import Plan
 
     part = api.load_part(doc, gauge_files["step"])
@@ -175,7 +175,7 @@ def test_default_plan_falls_back_to_the_step_pmi(doc):
 def test_saved_document_keeps_the_scan_as_a_link_or_a_full_copy(tmp_path, storage):
     """A saved inspection document is small with the (default) link setting and still gives every point back;
     with "full" it is self-contained; a link whose file has gone falls back to the drawn copy."""
-    from freecad_voxinspect.freecad import preferences
+    from freecad_voxinspect.workbench.app import preferences
 
     rng = np.random.default_rng(5)
     pts = rng.uniform(0, 50, size=(200_000, 3))

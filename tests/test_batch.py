@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from freecad_voxinspect.batch import cavity_seed, resolve_scans, run_batch
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.pipeline.batch import cavity_seed, resolve_scans, run_batch
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.report.plots import COLOURS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -94,10 +94,10 @@ def write_plan(path: Path) -> Path:
 def make_cavity_set(out: Path, cavities=None, spacing: float = 0.2, seed: int = 0, only_missing: bool = False) -> dict:
     """Write latching_lever.step, plan.csv and one deformed virtual scan per cavity (cavity_N.ply) into ``out``;
     the k-th cavity gets pose seed ``1000·seed + k`` and, if its name is not in DEFECTS, pattern ``k mod 8``."""
-    from freecad_voxinspect.cloud import write_cloud
-    from freecad_voxinspect.freecad.parts import build_part, save_step
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.workbench.app.parts import build_part, save_step
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     out.mkdir(parents=True, exist_ok=True)
     shape, _ = build_part("latching_lever")
@@ -308,7 +308,7 @@ def inspect_or_crash(cad, scan, plan=None, *, seed=0, progress=None):
     native library would)."""
     if Path(scan).name.startswith("crash_"):
         os._exit(139)
-    from freecad_voxinspect.inspect import inspect_files
+    from freecad_voxinspect.pipeline.inspection import inspect_files
 
     return inspect_files(cad, scan, plan, seed=seed)
 
@@ -328,7 +328,7 @@ def test_a_crashing_worker_only_fails_its_own_cavity(cavity_set, tmp_path):
 
 
 def test_the_macro_runs_headless_in_freecadcmd(cavity_set, tmp_path):
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     d = cavity_set["dir"]
     args = {"cad": str(d / "latching_lever.step"), "plan": str(d / "plan.csv"),
@@ -347,7 +347,7 @@ def test_the_macro_runs_headless_in_freecadcmd(cavity_set, tmp_path):
     assert {"summary.csv", "report.pdf", "report.html", "results.qif", "voxinspect.sqlite",
             "latching_lever_cavities.FCStd"} <= {p.name for p in out.iterdir()}
     FreeCAD = import_freecad()
-    from freecad_voxinspect.freecad import document
+    from freecad_voxinspect.workbench.app import document
 
     doc = FreeCAD.openDocument(str(out / "latching_lever_cavities.FCStd"))
     try:

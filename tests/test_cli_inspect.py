@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from freecad_voxinspect.cloud import write_cloud
+from freecad_voxinspect.cloud.io import write_cloud
 
 PROTOCOL = """id,characteristic,features,nominal,lower,upper,datum
 PIN,diameter,Face7,2.0,-0.02,0.02,
@@ -18,7 +18,7 @@ GHOST,flatness,Face42,0,,0.01,
 
 
 def test_inspect_cli_writes_the_contract(tmp_path, part_shape, part_scan):
-    from freecad_voxinspect.freecad.parts import save_step
+    from freecad_voxinspect.workbench.app.parts import save_step
 
     step = save_step(part_shape("latching_lever")[0], tmp_path / "lever.step")
     scan = part_scan("latching_lever", spacing=0.1, seed=41)
@@ -48,7 +48,7 @@ def test_inspect_cli_writes_the_contract(tmp_path, part_shape, part_scan):
 
 
 def test_inspect_cli_bad_scan_is_one_line(tmp_path, part_shape):
-    from freecad_voxinspect.freecad.parts import save_step
+    from freecad_voxinspect.workbench.app.parts import save_step
 
     step = save_step(part_shape("gauge_block")[0], tmp_path / "block.step")
     (tmp_path / "empty.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def step_file(tmp_path_factory, part_shape):
-    from freecad_voxinspect.freecad.parts import save_step
+    from freecad_voxinspect.workbench.app.parts import save_step
 
     return save_step(part_shape("din_rail_clip")[0], tmp_path_factory.mktemp("cad") / "clip.step")
 
@@ -49,7 +49,7 @@ def test_plan_writes_the_contract_json_and_program(step_file, tmp_path, capsys):
 
 
 def test_plan_predicted_cloud_and_user_orientations(tmp_path, capsys):
-    from freecad_voxinspect.cloud import read_cloud
+    from freecad_voxinspect.cloud.io import read_cloud
 
     out, cloud = tmp_path / "plan.json", tmp_path / "predicted.ply"
     rc = main(["plan", "--cad", "builtin:gauge_block", "--cavities", "1", "--out", str(out), "--orientations",

@@ -68,12 +68,12 @@ def test_bad_files_exit_2(tmp_path, capsys):
 
 
 def test_fcstd_plan_group(tmp_path, capsys):
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
     import Part
 
-    from freecad_voxinspect.freecad import plan_objects
+    from freecad_voxinspect.workbench.app import plan_objects
 
     doc = FreeCAD.newDocument("cli_pmi")
     try:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from freecad_voxinspect.cli import main
-from freecad_voxinspect.cloud import read_cloud, write_cloud
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.cloud.io import read_cloud, write_cloud
+from freecad_voxinspect.common.errors import InputError
 
 RNG = np.random.default_rng(0)
 CLOUD = RNG.normal(size=(500, 3)) * [10, 5, 2]
@@ -199,8 +199,8 @@ def test_bad_e57_is_one_line_and_the_library_stays_quiet(tmp_path, capfd):
 
 
 def test_a_blob_of_almost_equal_points_is_refused_before_segmentation(tmp_path):
-    from freecad_voxinspect.errors import VoxInspectError
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.common.errors import VoxInspectError
+    from freecad_voxinspect.segment.pipeline import segment
 
     blob = 5.0 + np.random.default_rng(1).integers(0, 2, size=(2000, 3)) * 1e-9
     path = write_cloud(tmp_path / "blob.ply", blob)

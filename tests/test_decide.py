@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from freecad_voxinspect.decide import decide, worst_verdict
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.measure.decide import decide, worst_verdict
+from freecad_voxinspect.common.errors import InputError
 
 
 @pytest.mark.parametrize("value, u, lo, hi, verdict", [
@@ -74,7 +74,7 @@ def test_worst_verdict_ordering():
 
 
 def test_info_verdict_is_in_the_vocabulary_and_never_an_accept():
-    from freecad_voxinspect.decide import INFO, VERDICTS, count_verdicts, decide_characteristic
+    from freecad_voxinspect.measure.decide import INFO, VERDICTS, count_verdicts, decide_characteristic
 
     assert INFO == "info" and INFO in VERDICTS
     # a basic 75 mm distance measured 75.0004: nothing to decide, whatever "limits" a reader attached

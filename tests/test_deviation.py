@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 import_freecad()
-from freecad_voxinspect.freecad.deviation import MeshDistance, signed_deviations  # noqa: E402
+from freecad_voxinspect.workbench.app.deviation import MeshDistance, signed_deviations  # noqa: E402
 
 
 def cube_mesh(size: float = 10.0):
@@ -45,7 +45,7 @@ def test_closest_points_on_a_cube_are_exact():
 
 
 def test_closest_points_on_a_part_are_exact_and_never_worse_than_open3d(part_nominal):
-    from freecad_voxinspect.freecad.deviation import _closest_on_triangles
+    from freecad_voxinspect.workbench.app.deviation import _closest_on_triangles
 
     nominal = part_nominal("latching_lever")
     verts, tris, _, _ = nominal.mesh()
@@ -72,9 +72,9 @@ def test_deviation_module_does_not_import_open3d():
     import subprocess
     import sys
 
-    code = ("import sys; from freecad_voxinspect.freecad import import_freecad; import_freecad(); "
-            "import numpy as np; from freecad_voxinspect.freecad import deviation; "
-            "from freecad_voxinspect.nominal import Nominal; "
+    code = ("import sys; from freecad_voxinspect.workbench.app import import_freecad; import_freecad(); "
+            "import numpy as np; from freecad_voxinspect.workbench.app import deviation; "
+            "from freecad_voxinspect.nominal.faces import Nominal; "
             "print('open3d' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -82,7 +82,7 @@ def test_deviation_module_does_not_import_open3d():
 
 
 def test_signed_deviation_sign_follows_the_outward_normal():
-    from freecad_voxinspect.nominal import Nominal, NominalFace
+    from freecad_voxinspect.nominal.faces import Nominal, NominalFace
 
     v, t = cube_mesh()
     n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 import Part  # noqa: E402,F401
 
-from freecad_voxinspect.errors import VoxInspectError  # noqa: E402
-from freecad_voxinspect.freecad import document, preferences  # noqa: E402
+from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
+from freecad_voxinspect.workbench.app import document, preferences  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("vx_cases", Path(__file__).parent / "gui" / "cases.py")
 cases = importlib.util.module_from_spec(_spec)

@@ -8,16 +8,16 @@ import json
 
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 
-from freecad_voxinspect.cloud import write_cloud  # noqa: E402
-from freecad_voxinspect.errors import VoxInspectError  # noqa: E402
-from freecad_voxinspect.freecad import api, drawing  # noqa: E402
-from freecad_voxinspect.freecad.parts import build_part, save_step  # noqa: E402
-from freecad_voxinspect.freecad.shapes import nominal_from_shape  # noqa: E402
-from freecad_voxinspect.virtualscan import virtual_scan  # noqa: E402
+from freecad_voxinspect.cloud.io import write_cloud  # noqa: E402
+from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
+from freecad_voxinspect.workbench.app import api, drawing  # noqa: E402
+from freecad_voxinspect.workbench.app.parts import build_part, save_step  # noqa: E402
+from freecad_voxinspect.workbench.app.shapes import nominal_from_shape  # noqa: E402
+from freecad_voxinspect.cloud.virtualscan import virtual_scan  # noqa: E402
 
 
 def test_the_template_is_this_freecads_a3_landscape(tmp_path):

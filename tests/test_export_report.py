@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 import Part  # noqa: E402,F401
@@ -17,8 +17,8 @@ import Part  # noqa: E402,F401
 sys.path.insert(0, str(Path(__file__).resolve().parent / "gui"))
 import cases  # noqa: E402
 
-from freecad_voxinspect.errors import VoxInspectError  # noqa: E402
-from freecad_voxinspect.freecad import api, document  # noqa: E402
+from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
+from freecad_voxinspect.workbench.app import api, document  # noqa: E402
 
 
 @pytest.fixture()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from freecad_voxinspect.plan.fits import fit_deviations, it_grade, parse_fit
+from freecad_voxinspect.plan.iso286 import fit_deviations, it_grade, parse_fit
 
 
 @pytest.mark.parametrize("size, fit, lower_um, upper_um", [

@@ -7,8 +7,8 @@ import sqlite3
 import pytest
 
 from freecad_voxinspect import cli
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.history import format_trend, history_trend, parts, record_campaign
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.pipeline.history import format_trend, history_trend, parts, record_campaign
 from freecad_voxinspect.report import CavityOutcome, summarize
 
 PLAN = [
@@ -143,7 +143,7 @@ def locked_db(db):
 def test_a_locked_database_is_reported_as_locked_within_the_timeout(locked_db, monkeypatch):
     import time
 
-    from freecad_voxinspect import history
+    from freecad_voxinspect.pipeline import history
 
     monkeypatch.setattr(history, "LOCK_TIMEOUT", 0.5)
     for call in (lambda: record_campaign(locked_db, _summary({"cavity_1": (2.0, 0.0)}), date="2024-06-01"),
@@ -175,7 +175,7 @@ def test_a_junk_date_is_refused_not_stored(db, date):
 @pytest.mark.parametrize("date", ["2024-05-02", "2024-05-02T10:00", "2024-05-02T10:00:30", "2024-05-02 10:00:30",
                                   "2024-05-02T10:00:30+02:00", "2024-05-02T10:00:30Z"])
 def test_iso_dates_are_stored_as_given(tmp_path, date):
-    from freecad_voxinspect.history import parse_date
+    from freecad_voxinspect.pipeline.history import parse_date
 
     assert parse_date(date) == date
     path = tmp_path / "h.sqlite"
@@ -195,7 +195,7 @@ def test_an_identical_campaign_is_recorded_once(tmp_path):
 
 
 def test_a_version_1_history_gains_the_fingerprint_and_keeps_its_campaigns(tmp_path):
-    from freecad_voxinspect import history
+    from freecad_voxinspect.pipeline import history
 
     path = tmp_path / "v1.sqlite"
     old_schema = history._SCHEMA.replace(",\n    fingerprint TEXT NOT NULL DEFAULT ''", "")

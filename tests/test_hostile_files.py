@@ -25,10 +25,17 @@ from pathlib import Path
 import pytest
 
 from freecad_voxinspect import cli
-from freecad_voxinspect.batch import run_batch
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.outputs import (OutputError, atomic_write, check_output, csv_text, display_text,
-                                        write_text, xml_text)
+from freecad_voxinspect.pipeline.batch import run_batch
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.common.outputs import (
+    OutputError,
+    atomic_write,
+    check_output,
+    csv_text,
+    display_text,
+    write_text,
+    xml_text,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("vx_batch_cases_hostile", REPO / "tests" / "test_batch.py")
@@ -182,7 +189,7 @@ def test_sigkill_during_a_write_never_leaves_a_partial_summary(tmp_path):
     target.write_text("cavity,characteristic\nold,complete\n")
     script = textwrap.dedent(f"""
         import sys, time
-        from freecad_voxinspect.outputs import atomic_write
+        from freecad_voxinspect.common.outputs import atomic_write
         with atomic_write({str(target)!r}, "w") as fh:
             for i in range(137):
                 fh.write(f"cavity_{{i}},row\\n")
@@ -252,7 +259,7 @@ def test_csv_text_cells_never_start_a_formula(text, cell):
 
 
 def test_formula_ids_are_inert_in_summary_results_csv_and_xlsx(lever, tmp_path):
-    from freecad_voxinspect.commands.inspect import write_csv
+    from freecad_voxinspect.cli.inspect import write_csv
 
     d = lever["dir"]
     plan = plan_with_id(lever, tmp_path, "D1", "=1+2")
@@ -374,7 +381,7 @@ def inspect(cad, scan, plan=None, *, seed=0, progress=None):
 
 DRIVER = '''
 import sys
-from freecad_voxinspect.batch import run_batch
+from freecad_voxinspect.pipeline.batch import run_batch
 
 if __name__ == "__main__":
     run_batch(sys.argv[1], sys.argv[2], sys.argv[3:5], sys.argv[5], workers=2, inspect_fn="vx_slow:inspect")
@@ -463,7 +470,7 @@ def test_a_reused_out_holds_only_this_runs_results_and_a_rerun_is_recorded_once(
 
 @pytest.mark.parametrize("case", ["junk db", "foreign db", "locked db", "junk date"])
 def test_db_and_date_are_checked_before_any_cavity_is_inspected(lever, tmp_path, case, capsys, monkeypatch):
-    from freecad_voxinspect import history
+    from freecad_voxinspect.pipeline import history
 
     d = lever["dir"]
     db = tmp_path / "history.sqlite"

@@ -62,7 +62,7 @@ def bad_e57(d: Path, good: Path):
 
 
 def blob(d: Path, good: Path):
-    from freecad_voxinspect.cloud import write_cloud
+    from freecad_voxinspect.cloud.io import write_cloud
 
     rng = np.random.default_rng(1)
     write_cloud(d / "blob.ply", 5.0 + rng.integers(0, 2, size=(2000, 3)) * 1e-9)
@@ -274,8 +274,8 @@ CASES = [
 @pytest.fixture(scope="module")
 def good(tmp_path_factory) -> Path:
     """A valid lever STEP, a valid (if meaningless) cloud and a valid protocol."""
-    from freecad_voxinspect.cloud import write_cloud
-    from freecad_voxinspect.freecad.parts import build_part, save_step
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.workbench.app.parts import build_part, save_step
 
     d = tmp_path_factory.mktemp("good")
     save_step(build_part("latching_lever")[0], d / "lever.step")
@@ -311,8 +311,8 @@ def test_hostile_input_is_one_clear_line(case: Case, good: Path, tmp_path: Path)
 def test_the_guarded_reader_turns_crashes_exits_and_hangs_into_errors(good, tmp_path, monkeypatch):
     """The child read itself, without the text checks in front of it: FreeCAD's Part.read ends the process on a
     dangling face reference (exit 1), OCCT's reader segfaults on deep nesting, a slow read hits the bound."""
-    from freecad_voxinspect import cadguard
-    from freecad_voxinspect.errors import InputError
+    from freecad_voxinspect.common import cadguard
+    from freecad_voxinspect.common.errors import InputError
 
     dangling(tmp_path, good)
     with pytest.raises(InputError, match=r"bad\.step: the CAD reader died on this file without a result "
@@ -339,7 +339,7 @@ def test_the_guarded_reader_turns_crashes_exits_and_hangs_into_errors(good, tmp_
 
 
 def test_step_text_checks(good, tmp_path):
-    from freecad_voxinspect.errors import InputError
+    from freecad_voxinspect.common.errors import InputError
     from freecad_voxinspect.plan.p21 import MAX_DEPTH, P21File
 
     assert P21File(good / "lever.step").syntax_problem() is None
@@ -383,9 +383,9 @@ def test_real_step_files_pass_the_text_checks():
 
 def test_fcstd_checks(tmp_path):
     """A real FCStd passes; entity declarations, a broken Document.xml or a non-zip are refused by name."""
-    from freecad_voxinspect.cadguard import check_fcstd
-    from freecad_voxinspect.errors import InputError
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.common.cadguard import check_fcstd
+    from freecad_voxinspect.common.errors import InputError
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
     import Part
@@ -414,8 +414,8 @@ def test_fcstd_checks(tmp_path):
 def test_api_refuses_nan_or_negative_instrument_uncertainty(part_nominal):
     """The pipeline entry (used by api.inspect and the batch) applies the CLI's rule: a NaN U would make every
     ± U comparison false and accept anything."""
-    from freecad_voxinspect.errors import InputError
-    from freecad_voxinspect.inspect import inspect
+    from freecad_voxinspect.common.errors import InputError
+    from freecad_voxinspect.pipeline.inspection import inspect
 
     lever = part_nominal("latching_lever")
     for kw, field in [({"instrument": float("nan")}, "instrument"), ({"instrument": -0.001}, "instrument"),
@@ -428,7 +428,7 @@ def test_api_refuses_nan_or_negative_instrument_uncertainty(part_nominal):
 def test_option_types():
     import argparse
 
-    from freecad_voxinspect import options
+    from freecad_voxinspect.common import options
 
     f = options.finite_float(0, 1, max_inclusive=False)
     assert f("0") == 0.0 and f("0.5") == 0.5

@@ -5,11 +5,11 @@ the builtin parts (≤ ~10^5 points); each case is either measured right or "not
 import numpy as np
 import pytest
 
-from freecad_voxinspect.align import Alignment, pose_quality, screen_outliers
-from freecad_voxinspect.inspect import inspect, pose_failure
+from freecad_voxinspect.register.align import Alignment, pose_quality, screen_outliers
+from freecad_voxinspect.pipeline.inspection import inspect, pose_failure
 from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
-from freecad_voxinspect.sampling import sample_surface
-from freecad_voxinspect.virtualscan import bend, scan_to_cad
+from freecad_voxinspect.nominal.sampling import sample_surface
+from freecad_voxinspect.cloud.virtualscan import bend, scan_to_cad
 
 SPACING = 0.13  # ~92 000 points on the lever
 

@@ -4,10 +4,10 @@ merged poses, units and bad inputs."""
 import numpy as np
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
-from freecad_voxinspect.inspect import inspect
+from freecad_voxinspect.workbench.app import import_freecad
+from freecad_voxinspect.pipeline.inspection import inspect
 from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
-from freecad_voxinspect.virtualscan import virtual_scan
+from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
 
 def plan_of(*chars, datums=()):
@@ -135,7 +135,7 @@ def test_warped_face_flatness(lever):
 
 def test_verdicts_on_deviating_parts(lever):
     """A lever moulded with Ø1.97 pins and a Ø3.04 hole, inspected against the nominal Ø2 / Ø3."""
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
 
     made = nominal_from_shape(lever_shape(pin_d=1.97, hole_d=3.04), "made")
     scan = virtual_scan(made, spacing=0.05, sigma=0.004, outlier_fraction=0.0015, seed=26)
@@ -193,7 +193,7 @@ def test_scan_in_metres_is_detected_and_converted(part_nominal, part_scan):
     res = inspect(nominal, scan.points / 1000.0, plan, seed=0)
     assert any("metres" in w for w in res["warnings"])
     assert abs(by_id(res)["T"]["value"] - 2.0) <= 0.001
-    from freecad_voxinspect.errors import InspectionError
+    from freecad_voxinspect.common.errors import InspectionError
 
     with pytest.raises(InspectionError, match="metres"):
         inspect(nominal, scan.points / 1000.0, plan, scan_units="mm")

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from freecad_voxinspect import install
-from freecad_voxinspect.errors import VoxInspectError
+from freecad_voxinspect.common.errors import VoxInspectError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -88,7 +88,7 @@ def requirement_names() -> set:
 
 
 def test_package_xml_for_the_addon_manager():
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
     meta = FreeCAD.Metadata(str(REPO / "package.xml"))
@@ -174,4 +174,4 @@ def test_addon_manager_route_clone_into_mod_and_pip_target(tmp_path):
     assert Path(seen["package"]).resolve().is_relative_to(mod.resolve())  # the clone in Mod/, not the repository
     assert str(target) in seen["path"]
     assert all(Path(f).resolve().is_relative_to(target.resolve()) for f in seen["where"].values()), seen["where"]
-    assert "freecad_voxinspect.freecad.importer" in str(seen["e57"])  # the workbench's Init.py ran from Mod/
+    assert "freecad_voxinspect.workbench.app.importer" in str(seen["e57"])  # the workbench's Init.py ran from Mod/

@@ -8,7 +8,7 @@ import doctest
 import numpy as np
 import pytest
 
-from freecad_voxinspect.decide import decide
+from freecad_voxinspect.measure.decide import decide
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure import bonus as bonus_module
 from freecad_voxinspect.measure.bonus import condition_of, material_condition, zone_limit
@@ -144,10 +144,10 @@ def test_material_condition_read_from_the_plan():
 def test_end_to_end_bonus_accepts_an_oversize_hole_off_position(part_nominal):
     """A lever moulded with its Ø3 hole Ø3.04 and 30 µm off in x, in a random pose: position Ø0.04 to A|B|C
     rejects it RFS, accepts it at Ⓜ (Ø3.00–3.05 hole: bonus 0.04) — through inspect() on the virtual scan."""
-    from freecad_voxinspect.freecad import import_freecad
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
-    from freecad_voxinspect.inspect import inspect
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.workbench.app import import_freecad
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+    from freecad_voxinspect.pipeline.inspection import inspect
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     FreeCAD = import_freecad()
     import Part

@@ -4,8 +4,7 @@ n× patterns), and the CAD's own distance between two features."""
 import numpy as np
 import pytest
 
-from freecad_voxinspect.measure.features import (group_features, nominal_distance, nominal_size, opposite_planes,
-                                                 same_surface)
+from freecad_voxinspect.measure.features import group_features, nominal_distance, nominal_size, opposite_planes, same_surface
 
 
 def plane(n, p):

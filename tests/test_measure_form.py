@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from freecad_voxinspect.decide import decide
+from freecad_voxinspect.measure.decide import decide
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure.form import cylindricity, flatness, roundness, straightness
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from freecad_voxinspect.decide import decide
+from freecad_voxinspect.measure.decide import decide
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure import line_profile as line_profile_module
 from freecad_voxinspect.measure.line_profile import line_profile

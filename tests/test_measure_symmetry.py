@@ -8,7 +8,7 @@ import doctest
 import numpy as np
 import pytest
 
-from freecad_voxinspect.decide import decide
+from freecad_voxinspect.measure.decide import decide
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure import symmetry as symmetry_module
 from freecad_voxinspect.measure.symmetry import centre_plane, symmetry

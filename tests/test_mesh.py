@@ -1,4 +1,4 @@
-"""Mesh input (freecad_voxinspect/mesh.py): STL ascii/binary, OBJ, PLY with faces; a scan as points and as a mesh
+"""Mesh input (freecad_voxinspect/cloud/mesh.py): STL ascii/binary, OBJ, PLY with faces; a scan as points and as a mesh
 segments alike; bad mesh files are one-line errors with exit code 2."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from freecad_voxinspect.cloud import read_cloud, write_cloud
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.mesh import read_mesh, sample_surface
+from freecad_voxinspect.cloud.io import read_cloud, write_cloud
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.cloud.mesh import read_mesh, sample_surface
 
 SIGMA = 0.004
 
@@ -170,7 +170,7 @@ def test_noise_on_tiny_triangles_does_not_inflate_their_share():
 
 
 def read_mesh_from(vertices, triangles):
-    from freecad_voxinspect.mesh import _build
+    from freecad_voxinspect.cloud.mesh import _build
 
     return _build("test", vertices, triangles)
 
@@ -178,7 +178,7 @@ def read_mesh_from(vertices, triangles):
 def test_scan_as_points_and_as_stl_segment_alike(tmp_path, mesh):
     from scipy.spatial import cKDTree
 
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.segment.pipeline import segment
 
     vertices, triangles, face = mesh
     write_cloud(tmp_path / "scan.ply", vertices)

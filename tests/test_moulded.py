@@ -1,7 +1,7 @@
 """Moulded parts scanned the way a structured-light scanner sees them (issue #12): 1° drafts, R0.5 fillets, a cored
 Ø4 boss with a 0.5° cone, pins and bores along every axis and at 30°, a 0.8 mm shell, a plate bowed 0.3 mm;
 four stations from above (the table face never seen), σ 12 µm rising to 30 µm at grazing incidence, mixed
-pixels at depth jumps, 0.005°/5 µm registration error per station, random pose (:mod:`freecad_voxinspect.slscan`).
+pixels at depth jumps, 0.005°/5 µm registration error per station, random pose (:mod:`freecad_voxinspect.cloud.slscan`).
 
 Judged: the scanner model itself; segmentation (every face with ≥ 100 points found with IoU ≥ 0.95, the core's
 half-angle within 0.01°); inspection with a small protocol per part (no wrong verdict, the bowed plate still
@@ -11,10 +11,10 @@ inspected, the table face "not measured — not scanned"); the same scan as PLY 
 import numpy as np
 import pytest
 
-from freecad_voxinspect.inspect import inspect
+from freecad_voxinspect.pipeline.inspection import inspect
 from freecad_voxinspect.plan.model import Plan
-from freecad_voxinspect.segment import segment
-from freecad_voxinspect.slscan import scan_to_cad, sl_scan
+from freecad_voxinspect.segment.pipeline import segment
+from freecad_voxinspect.cloud.slscan import scan_to_cad, sl_scan
 
 from test_segment import face_iou
 
@@ -113,7 +113,7 @@ def test_scan_is_deterministic_and_bowed(part_nominal):
 
 
 def test_bad_arguments_are_input_errors(part_nominal):
-    from freecad_voxinspect.errors import InputError
+    from freecad_voxinspect.common.errors import InputError
 
     nominal = part_nominal("bowed_plate")
     for kw in ({"spacing": 0}, {"sigma": -1}, {"stations": 0}, {"edge_fraction": 2}, {"outlier_fraction": 0.7},
@@ -278,9 +278,9 @@ def test_bowed_plate_is_inspected(moulded):
 def test_points_and_mesh_segment_alike(moulded, tmp_path):
     """The draft box's scan as PLY points and as an STL mesh (the part's fine tessellation + the same noise,
     bow and pose, the unseen faces left out): the same faces are found in both (needs the mesh reader)."""
-    pytest.importorskip("freecad_voxinspect.mesh", reason="mesh input (STL) is not in this tree")
-    from freecad_voxinspect.cloud import read_cloud, write_cloud
-    from freecad_voxinspect.slscan import scan_mesh, truth_labels, write_stl
+    pytest.importorskip("freecad_voxinspect.cloud.mesh", reason="mesh input (STL) is not in this tree")
+    from freecad_voxinspect.cloud.io import read_cloud, write_cloud
+    from freecad_voxinspect.cloud.slscan import scan_mesh, truth_labels, write_stl
 
     nominal, truth, scan = moulded("draft_box")
     ply = write_cloud(tmp_path / "scan.ply", scan.points)

@@ -10,9 +10,9 @@ import sys
 CODE = """
 import sys
 from collections.abc import Sized
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 import_freecad()
-from freecad_voxinspect.freecad import drawing, open3d_guard
+from freecad_voxinspect.workbench.app import drawing, open3d_guard
 drawing._qtcore()  # PySide's QtCore as FreeCAD has it (shiboken's renaming happens here) + the repair
 try:
     import narwhals  # noqa: F401  (its protocols subclass Sized)
@@ -39,7 +39,7 @@ def test_sized_checks_work_with_pyside_and_narwhals_loaded():
 
 
 def test_open3d_loads_without_its_plotting_stack():
-    code = ("import sys; from freecad_voxinspect.freecad import open3d_guard; open3d_guard.install(); "
+    code = ("import sys; from freecad_voxinspect.workbench.app import open3d_guard; open3d_guard.install(); "
             "import open3d; print(sorted({m.split('.')[0] for m in sys.modules} & {'dash', 'plotly', 'narwhals'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]

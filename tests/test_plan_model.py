@@ -7,10 +7,18 @@ import math
 
 import pytest
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.plan.model import (CHARACTERISTICS, Characteristic, Datum, DatumTarget, Plan,
-                                           absolute_limits, normalise_characteristic, parse_datum_ref,
-                                           validate_against_faces)
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.plan.model import (
+    CHARACTERISTICS,
+    Characteristic,
+    Datum,
+    DatumTarget,
+    Plan,
+    absolute_limits,
+    normalise_characteristic,
+    parse_datum_ref,
+    validate_against_faces,
+)
 
 ISSUE_CHAR_KEYS = {"id", "characteristic", "features", "nominal", "lower", "upper", "datums", "modifiers", "basic",
                    "label"}

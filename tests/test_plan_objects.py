@@ -10,14 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.workbench.app import import_freecad
 from freecad_voxinspect.plan.model import Characteristic, Datum, DatumTarget, Plan
 
 FreeCAD = import_freecad()
 import Part  # noqa: E402
 
-from freecad_voxinspect.freecad import plan_objects as po  # noqa: E402
+from freecad_voxinspect.workbench.app import plan_objects as po  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -85,8 +85,8 @@ def test_survives_save_and_reopen(doc_with_part, tmp_path):
     finally:
         FreeCAD.closeDocument(reopened.Name)
     # a fresh process must restore the proxy by module path and read the same plan
-    code = ("import json,sys; from freecad_voxinspect.freecad import import_freecad; F=import_freecad(); "
-            "from freecad_voxinspect.freecad import plan_objects as po; "
+    code = ("import json,sys; from freecad_voxinspect.workbench.app import import_freecad; F=import_freecad(); "
+            "from freecad_voxinspect.workbench.app import plan_objects as po; "
             f"d=F.openDocument({str(path)!r}); "
             "print(json.dumps([type(o.Proxy).__name__ for o in po.characteristic_objects(d)])); "
             "print(po.read_plan(d).to_json(indent=None))")

@@ -12,11 +12,11 @@ import sys
 import numpy as np
 import pytest
 
-from freecad_voxinspect.cloud import write_cloud
-from freecad_voxinspect.progress import StageLines, cli_progress
+from freecad_voxinspect.cloud.io import write_cloud
+from freecad_voxinspect.common.progress import StageLines, cli_progress
 
 LINE = re.compile(r"^voxinspect segment: (?P<stage>[a-z ,]+) done in \d+\.\d s$")
-#: segment's stages, in the order it reports them (freecad_voxinspect/segment.py)
+#: segment's stages, in the order it reports them (freecad_voxinspect/segment/pipeline.py)
 SEGMENT_STAGES = ["voxel structure", "local plane fits", "threshold", "plane clustering", "cylinders", "refinement",
                   "second pass", "cones, spheres, tori"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
 from freecad_voxinspect.plan.protocol import HEADER, read_csv, read_protocol, read_xlsx, write_csv, write_xlsx
 
@@ -248,10 +248,10 @@ def test_xlsx_formula_pin_is_rejected_exactly_like_the_typed_protocol(tmp_path, 
     import json
 
     from freecad_voxinspect.cli import main
-    from freecad_voxinspect.cloud import write_cloud
-    from freecad_voxinspect.freecad.parts import save_step
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.workbench.app.parts import save_step
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     from test_inspect import lever_shape
 

@@ -10,10 +10,17 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from freecad_voxinspect.nominal import Nominal, NominalFace
+from freecad_voxinspect.nominal.faces import Nominal, NominalFace
 from freecad_voxinspect.plan.model import CHARACTERISTICS, Characteristic, Datum, Plan
-from freecad_voxinspect.plan.qif import (QIF_NS, default_xsd_dir, plan_document, qif_schema, read_qif_characteristics,
-                                         validate_qif, write_qif)
+from freecad_voxinspect.plan.qif import (
+    QIF_NS,
+    default_xsd_dir,
+    plan_document,
+    qif_schema,
+    read_qif_characteristics,
+    validate_qif,
+    write_qif,
+)
 
 from conftest import NIST, shared_path
 

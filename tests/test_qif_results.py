@@ -9,8 +9,7 @@ import pytest
 from lxml import etree
 
 from freecad_voxinspect.report import CavityOutcome, summarize
-from freecad_voxinspect.report.qif_results import (KINDS, STATUS, qif_schema, results_document, validate_qif,
-                                                   write_results_qif)
+from freecad_voxinspect.report.qif_results import KINDS, STATUS, qif_schema, results_document, validate_qif, write_results_qif
 
 from conftest import QIF_SAMPLES
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from freecad_voxinspect.decide import VERDICTS, worst_verdict
-from freecad_voxinspect.inspect import characteristic_instances, inspect
+from freecad_voxinspect.measure.decide import VERDICTS, worst_verdict
+from freecad_voxinspect.pipeline.inspection import characteristic_instances, inspect
 from freecad_voxinspect.plan.model import absolute_limits
 
 NIST = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "nist-pmi" / "NIST_CTC_STEP_PMI"
@@ -38,9 +38,9 @@ pytestmark = pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-p
 @pytest.fixture(scope="session")
 def nist():
     """Factory ``nist(name) -> (nominal, plan, scan, results)``, each part scanned and inspected once."""
-    from freecad_voxinspect.freecad.shapes import load_nominal
+    from freecad_voxinspect.workbench.app.shapes import load_nominal
     from freecad_voxinspect.plan.ap242 import read_ap242
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     cache: dict = {}
 
@@ -169,7 +169,7 @@ def test_planted_oversize_hole_of_a_pattern_rejects_only_that_instance(nist):
 
 
 def test_workbench_colours_each_instance_and_info_is_neutral(nist):
-    from freecad_voxinspect.freecad import document, preferences
+    from freecad_voxinspect.workbench.app import document, preferences
 
     _, _, _, res = nist("nist_ftc_11_asme1_ap242-e1.stp")
     chars = res["characteristics"]

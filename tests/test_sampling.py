@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import import_freecad
-from freecad_voxinspect.freecad.shapes import nominal_from_shape
-from freecad_voxinspect.sampling import sample_surface
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.workbench.app import import_freecad
+from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+from freecad_voxinspect.nominal.sampling import sample_surface
 
 
 def surface_distance(face, points):

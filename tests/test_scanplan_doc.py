@@ -1,4 +1,4 @@
-"""Headless scan plan in the document (freecad_voxinspect.freecad.scanplan_doc): the plan group and its passes in
+"""Headless scan plan in the document (freecad_voxinspect.workbench.app.scanplan_doc): the plan group and its passes in
 one transaction (one Undo), re-planning replaces the group, passes drawn in the part's frame, the predicted
 cloud as a scan with its coverage, exports, the machine link against the simulator, the panel's figures, and a
 failed or cancelled plan that leaves the document untouched."""
@@ -11,15 +11,15 @@ import json
 import numpy as np
 import pytest
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 import Part  # noqa: E402,F401
 
-from freecad_voxinspect.errors import InputError  # noqa: E402
-from freecad_voxinspect.freecad import importer, scanplan_doc  # noqa: E402
-from freecad_voxinspect.freecad.parts import build_part  # noqa: E402
-from freecad_voxinspect.progress import Cancelled  # noqa: E402
+from freecad_voxinspect.common.errors import InputError  # noqa: E402
+from freecad_voxinspect.workbench.app import importer, scanplan_doc  # noqa: E402
+from freecad_voxinspect.workbench.app.parts import build_part  # noqa: E402
+from freecad_voxinspect.common.progress import Cancelled  # noqa: E402
 from freecad_voxinspect.scanplan import DmeSimulator, LinkError, dme_program, read_program  # noqa: E402
 
 

@@ -8,10 +8,16 @@ import itertools
 import numpy as np
 import pytest
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.scanplan import plan_scan
-from freecad_voxinspect.scanplan.layout import (layout_cavities, max_cavities, placement_transform, positions_of,
-                                                shadow_gap, shadowed_fraction)
+from freecad_voxinspect.scanplan.layout import (
+    layout_cavities,
+    max_cavities,
+    placement_transform,
+    positions_of,
+    shadow_gap,
+    shadowed_fraction,
+)
 from freecad_voxinspect.scanplan.machine import CMM, Table
 from freecad_voxinspect.scanplan.orientations import candidate_orientations, planning_surface
 

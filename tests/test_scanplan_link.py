@@ -11,8 +11,8 @@ import time
 
 import pytest
 
-from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.progress import Cancelled
+from freecad_voxinspect.common.errors import VoxInspectError
+from freecad_voxinspect.common.progress import Cancelled
 from freecad_voxinspect.scanplan import plan_scan
 from freecad_voxinspect.scanplan.link import LinkError, ResumeState, send_program
 from freecad_voxinspect.scanplan.machine import CMM

@@ -7,9 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from freecad_voxinspect.errors import InputError, VoxInspectError
-from freecad_voxinspect.scanplan.orientations import (MIN_STABILITY, candidate_orientations, planning_surface,
-                                                      resting_poses, select_orientations)
+from freecad_voxinspect.common.errors import InputError, VoxInspectError
+from freecad_voxinspect.scanplan.orientations import (
+    MIN_STABILITY,
+    candidate_orientations,
+    planning_surface,
+    resting_poses,
+    select_orientations,
+)
 
 SAMPLE_PARTS = ["gauge_block", "latching_lever", "din_rail_clip", "flange", "thin_box"]
 
@@ -85,13 +90,13 @@ def test_visibility_of_a_flat_box_is_its_area_minus_the_bottom(part_nominal):
 
 
 def _nominal(shape, name):
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
 
     return nominal_from_shape(shape, name=name, deflection=0.02)
 
 
 def _part_module():
-    from freecad_voxinspect.freecad import import_freecad
+    from freecad_voxinspect.workbench.app import import_freecad
 
     FreeCAD = import_freecad()
     import Part

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from freecad_voxinspect.progress import Cancelled
+from freecad_voxinspect.common.progress import Cancelled
 from freecad_voxinspect.scanplan import CMM, LineScanner, plan_scan, predict_scan
 from freecad_voxinspect.scanplan.passes import MIN_OVERLAP, STOP_GAIN, _Obstacles
 from freecad_voxinspect.scanplan.machine import Table

@@ -9,11 +9,22 @@ import re
 import numpy as np
 import pytest
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.scanplan import plan_scan
-from freecad_voxinspect.scanplan.program import (PREAMBLE, dme_program, goto_axes, parse_command, parse_error,
-                                                 parse_reply, plan_summary, plan_to_dict, program_duration,
-                                                 read_program, write_plan_json, write_program)
+from freecad_voxinspect.scanplan.program import (
+    PREAMBLE,
+    dme_program,
+    goto_axes,
+    parse_command,
+    parse_error,
+    parse_reply,
+    plan_summary,
+    plan_to_dict,
+    program_duration,
+    read_program,
+    write_plan_json,
+    write_program,
+)
 
 TOP_KEYS = ["orientations", "layout", "passes", "coverage", "time_s"]
 ORIENTATION_KEYS = ["rank", "rotation", "stability", "visibility", "handling", "selected"]

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from freecad_voxinspect.segment import segment
+from freecad_voxinspect.segment.pipeline import segment
 
 PARTS = {  # part: point spacing (mm) of the virtual scan
     "gauge_block": 0.05,

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from freecad_voxinspect.cloud import write_cloud
+from freecad_voxinspect.cloud.io import write_cloud
 
 SIGMA = 0.004
 SPACING = 0.15
@@ -78,7 +78,7 @@ def scene(seed=4):
 
 @pytest.fixture(scope="module")
 def segmented():
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.segment.pipeline import segment
 
     points, face, truth = scene()
     return points, face, truth, segment(points, seed=0)

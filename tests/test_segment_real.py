@@ -31,7 +31,7 @@ DESICOS = ["rtu_2014_r15_msi.xyz", "rtu_2014_r16_msi.xyz", "rtu_2014_r15_LASER_m
 def test_a_real_shell_is_one_cylinder(name):
     """Real shells with 0.2–0.3 mm rms form deviation (far above the local noise): one cylinder holding ≥ 90 %
     of the points, radius within 0.05 mm of the reference (ccs.py's rbot; the LS fit for the laser files)."""
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.segment.pipeline import segment
 
     points, reference = _data().load_desicos(name)
     seg = segment(points, seed=0)
@@ -63,7 +63,7 @@ FIT4CAD_FLOOR = {"PC3": (0.67, 0.630), "PC4": (0.70, 0.603), "PC6": (0.39, 0.436
 @pytest.mark.parametrize("name", sorted(FIT4CAD_FLOOR))
 def test_fit4cad_mean_iou_does_not_fall_back(name):
     """Regression floor per Fit4CAD cloud; where it is at or above CloudCompare's the floor says so too."""
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.segment.pipeline import segment
 
     points, face, _ = _data().load_fit4cad(name)
     iou = _mean_iou(face, segment(points, seed=0).labels)
@@ -73,7 +73,7 @@ def test_fit4cad_mean_iou_does_not_fall_back(name):
 
 def test_fit4cad_sphere_of_pc33_is_a_sphere():
     """PC33's sphere (a 1.5 mm-high cap of radius 10.837 in a 1 500-point cloud) comes out as a sphere."""
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.segment.pipeline import segment
 
     points, face, types = _data().load_fit4cad("PC33")
     seg = segment(points, seed=0)

@@ -38,7 +38,7 @@ def bowed_plate(bow: float, seed: int = 1):
 
 @pytest.mark.parametrize("bow", [0.3, 0.5])
 def test_a_bowed_plate_keeps_its_faces_whole_and_apart(bow):
-    from freecad_voxinspect.segment import segment
+    from freecad_voxinspect.segment.pipeline import segment
 
     points, face = bowed_plate(bow)
     seg = segment(points, seed=0)
@@ -55,8 +55,8 @@ def test_a_bowed_plate_keeps_its_faces_whole_and_apart(bow):
 def test_thin_shell_walls_stay_apart(part_shape, part_nominal):
     """The 0.8 mm drafted walls of the moulded shell, scanned like a structured-light scanner (σ 12 µm): the smooth
     growth must not walk around the rim from one wall to the other (it merged them: IoU 0.40–0.49)."""
-    from freecad_voxinspect.segment import segment
-    from freecad_voxinspect.slscan import sl_scan
+    from freecad_voxinspect.segment.pipeline import segment
+    from freecad_voxinspect.cloud.slscan import sl_scan
     from test_segment import face_iou
 
     nominal = part_nominal("thin_shell")
@@ -75,8 +75,8 @@ def test_thin_shell_walls_stay_apart(part_shape, part_nominal):
 def test_draft_box_walls_are_single_planes(part_shape, part_nominal):
     """The 1° drafted side walls of the moulded box, seen at grazing incidence (σ up to 30 µm) and cut into thin
     voxel slices: their voxel normals scatter by several degrees, yet each wall is one plane (main: 0.92–0.93)."""
-    from freecad_voxinspect.segment import segment
-    from freecad_voxinspect.slscan import sl_scan
+    from freecad_voxinspect.segment.pipeline import segment
+    from freecad_voxinspect.cloud.slscan import sl_scan
     from test_segment import face_iou
 
     nominal = part_nominal("draft_box")

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad import import_freecad
-from freecad_voxinspect.freecad.parts import PARTS, build_part, save_step
-from freecad_voxinspect.freecad.shapes import load_nominal, load_shape, nominal_from_shape
-from freecad_voxinspect.sampling import sample_surface
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.workbench.app import import_freecad
+from freecad_voxinspect.workbench.app.parts import PARTS, build_part, save_step
+from freecad_voxinspect.workbench.app.shapes import load_nominal, load_shape, nominal_from_shape
+from freecad_voxinspect.nominal.sampling import sample_surface
 
 from conftest import NIST
 

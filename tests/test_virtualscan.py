@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from freecad_voxinspect.cli import main as cli_main
-from freecad_voxinspect.cloud import read_cloud
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.freecad.shapes import load_nominal
-from freecad_voxinspect.virtualscan import default_directions, scan_to_cad, virtual_scan
+from freecad_voxinspect.cloud.io import read_cloud
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.workbench.app.shapes import load_nominal
+from freecad_voxinspect.cloud.virtualscan import default_directions, scan_to_cad, virtual_scan
 
 SIGMA = 0.004
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.localfit import local_fits
-from freecad_voxinspect.threshold import iterative_threshold
-from freecad_voxinspect.voxel import parse_voxels, voxelize
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.segment.localfit import local_fits
+from freecad_voxinspect.segment.threshold import iterative_threshold
+from freecad_voxinspect.segment.voxel import parse_voxels, voxelize
 
 
 def box_surface(n=60000, size=(40.0, 20.0, 5.0), sigma=0.004, seed=0):
@@ -81,7 +81,7 @@ def test_local_fits_and_threshold_find_the_planar_voxels():
 def test_closed_form_eigen_solver_matches_lapack():
     """symmetric_eigen3 (used for every voxel) against np.linalg.eigh on plane-like, line-like, isotropic and
     empty moment matrices: eigenvalues to 1e-12 of the largest, smallest-eigenvector to 1e-5°."""
-    from freecad_voxinspect.localfit import symmetric_eigen3
+    from freecad_voxinspect.segment.localfit import symmetric_eigen3
 
     rng = np.random.default_rng(3)
     mats = []

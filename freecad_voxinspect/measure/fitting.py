@@ -5,7 +5,7 @@ noise-filtered surface (``filtering.py``) over the face that zone evaluations us
 Pipeline per face: LS fit on all points → filter the residuals → drop isolated outliers → LS refit on the
 inliers → filter again. Sign conventions come from the nominal parameters (plane normal outward,
 cylinder axis as in the CAD), so results are invariant to any rigid motion applied to points and nominal.
-(``freecad_voxinspect/fit.py`` offers plain LS fits for segmentation; measurement keeps its own because it
+(``freecad_voxinspect/segment/fit.py`` offers plain LS fits for segmentation; measurement keeps its own because it
 needs covariances, the outlier loop and the filtered surface.)
 
 A face is usually measured by several characteristics (and serves as a datum for others), so the last

@@ -17,8 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.measure.fitting import (CylinderSurface, PlaneSurface, azimuth_frame, cylinder_surface, frame,
-                                                plane_surface)
+from freecad_voxinspect.measure.fitting import (
+    CylinderSurface,
+    PlaneSurface,
+    azimuth_frame,
+    cylinder_surface,
+    frame,
+    plane_surface,
+)
 from freecad_voxinspect.measure.result import FacePoints, Measurement, as_points, fnum, guarded
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U, expanded, zone_u
 from freecad_voxinspect.measure.zone import circle_zone, cylinder_zone, line_zone, plane_zone

@@ -14,8 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from freecad_voxinspect.arrays import finite_rows
-from freecad_voxinspect.errors import InspectionError
+from freecad_voxinspect.common.arrays import finite_rows
+from freecad_voxinspect.common.errors import InspectionError
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,18 @@
 ``plan_objects``), written as plan.json, CSV/XLSX or QIF 3.0 (:mod:`.qif`). :func:`load_plan` picks
 the source for a CAD file. Nothing here imports FreeCAD or OCP at import time."""
 
-from freecad_voxinspect.plan.model import (CHARACTERISTICS, DIMENSIONS, GEOMETRIC, Characteristic, Datum,
-                                           DatumTarget, Plan, absolute_limits, normalise_characteristic,
-                                           validate_against_faces)
+from freecad_voxinspect.plan.model import (
+    CHARACTERISTICS,
+    DIMENSIONS,
+    GEOMETRIC,
+    Characteristic,
+    Datum,
+    DatumTarget,
+    Plan,
+    absolute_limits,
+    normalise_characteristic,
+    validate_against_faces,
+)
 from freecad_voxinspect.plan.load import cad_face_count, load_plan
 from freecad_voxinspect.plan.protocol import read_protocol, write_protocol
 

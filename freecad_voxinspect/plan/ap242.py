@@ -35,8 +35,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from freecad_voxinspect.errors import InputError, VoxInspectError
-from freecad_voxinspect.plan import fits
+from freecad_voxinspect.common.errors import InputError, VoxInspectError
+from freecad_voxinspect.plan import iso286 as fits
 from freecad_voxinspect.plan.model import Characteristic, Datum, DatumTarget, Plan
 from freecad_voxinspect.plan.p21 import P21File, Ref, Typed
 
@@ -1101,7 +1101,7 @@ def read_ap242_detailed(path, keep_geometry: bool = False) -> Ap242Read:
     p = P21File(fpath)
     if not has_semantic_pmi(p):
         raise _no_pmi(path)
-    from freecad_voxinspect.cadguard import guard
+    from freecad_voxinspect.common.cadguard import guard
 
     guard(fpath, "xcaf", p)  # a file that would end this process in OCCT's reader: an InputError instead
     geo = _Geometry(fpath, p)

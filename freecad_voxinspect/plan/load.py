@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.plan.model import Plan, validate_against_faces
 
 STEP_SUFFIXES = (".step", ".stp")
@@ -33,7 +33,7 @@ def cad_face_count(cad_path) -> int:
             from OCP.IFSelect import IFSelect_RetDone
             from OCP.STEPControl import STEPControl_Reader
 
-            from freecad_voxinspect.cadguard import guard
+            from freecad_voxinspect.common.cadguard import guard
             from freecad_voxinspect.plan.p21 import P21File
 
             p21 = P21File(p)  # clear errors for a non-STEP / truncated file
@@ -48,7 +48,7 @@ def cad_face_count(cad_path) -> int:
             from OCP.BRepTools import BRepTools
             from OCP.TopoDS import TopoDS_Shape
 
-            from freecad_voxinspect.cadguard import guard
+            from freecad_voxinspect.common.cadguard import guard
 
             guard(p, "brep")
             shape = TopoDS_Shape()
@@ -57,7 +57,7 @@ def cad_face_count(cad_path) -> int:
         m = IMap()
         TopExp.MapShapes_s(shape, TopAbs_FACE, m)
         return m.Size()
-    from freecad_voxinspect.freecad.shapes import load_shape
+    from freecad_voxinspect.workbench.app.shapes import load_shape
 
     return len(load_shape(spec).Faces)
 
@@ -92,8 +92,8 @@ def load_plan(cad_path, plan_path=None) -> Plan:
 
         return read_ap242(cad_path)
     if suffix == ".fcstd":
-        from freecad_voxinspect.cadguard import guard
-        from freecad_voxinspect.freecad.plan_objects import read_fcstd_plan
+        from freecad_voxinspect.common.cadguard import guard
+        from freecad_voxinspect.workbench.app.plan_objects import read_fcstd_plan
 
         if cp.is_file():
             guard(cp, "fcstd")  # entity bombs, crashes and hangs of FreeCAD's reader become an InputError

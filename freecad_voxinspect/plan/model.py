@@ -25,7 +25,7 @@ import re
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 
 DIMENSIONS = ("distance", "diameter", "radius", "angle")
 GEOMETRIC = ("flatness", "straightness", "roundness", "cylindricity", "parallelism", "perpendicularity",

@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 
 _ENTITY = re.compile(rb"#(\d+)\s*=\s*(([A-Za-z_0-9]*)(?:[^;']+|'[^']*')*);")
 _COMMENT = re.compile(rb"/\*.*?\*/", re.S)

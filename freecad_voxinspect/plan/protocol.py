@@ -26,10 +26,19 @@ import re
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.plan.model import (CHARACTERISTICS, Characteristic, Datum, Plan, face_range_text,
-                                           is_face_name, is_geometric, normalise_characteristic, parse_datum_ref,
-                                           unknown_faces)
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.plan.model import (
+    CHARACTERISTICS,
+    Characteristic,
+    Datum,
+    Plan,
+    face_range_text,
+    is_face_name,
+    is_geometric,
+    normalise_characteristic,
+    parse_datum_ref,
+    unknown_faces,
+)
 
 log = logging.getLogger(__name__)
 
@@ -451,7 +460,7 @@ def plan_rows(plan: Plan) -> list:
 
 def write_csv(plan: Plan, path) -> Path:
     """Write the plan as a CSV protocol."""
-    from freecad_voxinspect.outputs import csv_text
+    from freecad_voxinspect.common.outputs import csv_text
 
     path = Path(path)
     rows = plan_rows(plan)

@@ -2,7 +2,7 @@
 
 Layout: ``DatumDefinitions`` / ``DatumReferenceFrames`` from the plan's datums and frames; one QIF
 feature per CAD face (``Features``: definition, nominal, item named ``FaceN``; plane and cylinder
-geometry when a :class:`~freecad_voxinspect.nominal.Nominal` is given, otherwise an
+geometry when a :class:`~freecad_voxinspect.nominal.faces.Nominal` is given, otherwise an
 ``OtherSurfaceFeature``); one ``…CharacteristicDefinition`` / ``…Nominal`` / ``…Item`` triple per
 characteristic, the item ``Name`` being the characteristic id and its ``FeatureItemIds`` the faces.
 Ids are assigned in a fixed order, so the same plan always gives the same document.
@@ -23,7 +23,7 @@ from pathlib import Path
 
 from lxml import etree
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.plan.model import Plan, parse_datum_ref
 
 QIF_NS = "http://qifstandards.org/xsd/qif3"

@@ -10,11 +10,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.fit import orthonormal_basis
+from freecad_voxinspect.segment.fit import orthonormal_basis
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
-from freecad_voxinspect.primitives.revolution import (axis_point_from_normals, estimate_normals,
-                                                      line_complex_axis, meridian, perpendicular_axis, solve,
-                                                      subsample, tilted)
+from freecad_voxinspect.primitives.revolution import (
+    axis_point_from_normals,
+    estimate_normals,
+    line_complex_axis,
+    meridian,
+    perpendicular_axis,
+    solve,
+    subsample,
+    tilted,
+)
 
 MIN_POINTS = 8
 MAX_HALF_ANGLE = np.radians(89.0)

@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.fit import axis_distances, fit_cylinder
+from freecad_voxinspect.common.errors import VoxInspectError
+from freecad_voxinspect.segment.fit import axis_distances, fit_cylinder
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
-from freecad_voxinspect.primitives.revolution import (axis_point_from_normals, estimate_normals,
-                                                      perpendicular_axis)
+from freecad_voxinspect.primitives.revolution import axis_point_from_normals, estimate_normals, perpendicular_axis
 
 MIN_POINTS = 6
 

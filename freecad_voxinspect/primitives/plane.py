@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.fit import fit_plane
+from freecad_voxinspect.common.errors import VoxInspectError
+from freecad_voxinspect.segment.fit import fit_plane
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.fit import levenberg_marquardt, orthonormal_basis
+from freecad_voxinspect.segment.fit import levenberg_marquardt, orthonormal_basis
 
 NEIGHBOURS = 10
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.fit import levenberg_marquardt
+from freecad_voxinspect.segment.fit import levenberg_marquardt
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
 from freecad_voxinspect.primitives.revolution import subsample
 

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.circles import kasa
-from freecad_voxinspect.errors import VoxInspectError
-from freecad_voxinspect.fit import orthonormal_basis
+from freecad_voxinspect.segment.circles import kasa
+from freecad_voxinspect.common.errors import VoxInspectError
+from freecad_voxinspect.segment.fit import orthonormal_basis
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
-from freecad_voxinspect.primitives.revolution import (estimate_normals, line_complex_axis, meridian, solve,
-                                                      subsample, tilted)
+from freecad_voxinspect.primitives.revolution import estimate_normals, line_complex_axis, meridian, solve, subsample, tilted
 
 MIN_POINTS = 10
 

@@ -12,10 +12,15 @@ import html
 from pathlib import Path
 from typing import Sequence
 
-from freecad_voxinspect.outputs import write_text, xml_text
+from freecad_voxinspect.common.outputs import write_text, xml_text
 from freecad_voxinspect.report.plots import COLOURS
-from freecad_voxinspect.report.summary import (Summary, cavity_table, characteristic_table, correction_table,
-                                               further_decision_table)
+from freecad_voxinspect.report.summary import (
+    Summary,
+    cavity_table,
+    characteristic_table,
+    correction_table,
+    further_decision_table,
+)
 
 _CSS = f"""
 body {{ font-family: DejaVu Sans, Arial, sans-serif; font-size: 13px; margin: 1.5em; color: #222; }}

@@ -11,10 +11,15 @@ from typing import Sequence
 
 from matplotlib.backends.backend_pdf import PdfPages
 
-from freecad_voxinspect.outputs import atomic_path, display_text, xml_text
+from freecad_voxinspect.common.outputs import atomic_path, display_text, xml_text
 from freecad_voxinspect.report import plots
-from freecad_voxinspect.report.summary import (Summary, cavity_table, characteristic_table, correction_table,
-                                               further_decision_table)
+from freecad_voxinspect.report.summary import (
+    Summary,
+    cavity_table,
+    characteristic_table,
+    correction_table,
+    further_decision_table,
+)
 
 _ROWS_PER_PAGE = 28
 

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap, TwoSlopeNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from freecad_voxinspect.outputs import display_text  # noqa: E402
+from freecad_voxinspect.common.outputs import display_text  # noqa: E402
 from freecad_voxinspect.report.summary import VERDICTS, Summary  # noqa: E402
 
 COLOURS = {"accept": "#2e9e44", "reject": "#d62728", "undecided": "#ff9800", "not measured": "#9e9e9e",

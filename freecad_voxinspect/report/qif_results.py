@@ -23,8 +23,8 @@ from typing import Sequence
 
 from lxml import etree
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.outputs import atomic_path, xml_text
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.common.outputs import atomic_path, xml_text
 from freecad_voxinspect.plan.qif import QIF_KINDS, _Ids, _num, _q, document_root
 from freecad_voxinspect.plan.qif import _sub as _plan_sub
 from freecad_voxinspect.report.summary import GEOMETRIC, Measurement, Summary

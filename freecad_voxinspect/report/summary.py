@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from freecad_voxinspect.decide import SEVERITY as _VERDICT_RANK  # info ranks below accept
-from freecad_voxinspect.decide import VERDICTS  # accept, reject, undecided, not measured, info (never an accept)
+from freecad_voxinspect.measure.decide import SEVERITY as _VERDICT_RANK  # info ranks below accept
+from freecad_voxinspect.measure.decide import VERDICTS  # accept, reject, undecided, not measured, info (never an accept)
 from freecad_voxinspect.plan.model import GEOMETRIC as _PLAN_GEOMETRIC
 
 GEOMETRIC = frozenset(_PLAN_GEOMETRIC)
@@ -384,8 +384,8 @@ def fmt(x: float | None, digits: int = 6) -> str:
 def write_summary_csv(summary: Summary, path: str | Path) -> Path:
     """``summary.csv``: one row per cavity × characteristic, header :data:`CSV_HEADER`, limits absolute;
     ``reason`` says why a value is missing or undecided (for a failed cavity: its error). Text cells are
-    protected against formula injection (:func:`freecad_voxinspect.outputs.csv_text`); written atomically."""
-    from freecad_voxinspect.outputs import atomic_write, csv_text
+    protected against formula injection (:func:`freecad_voxinspect.common.outputs.csv_text`); written atomically."""
+    from freecad_voxinspect.common.outputs import atomic_write, csv_text
 
     path = Path(path)
     with atomic_write(path, "w", newline="") as fh:

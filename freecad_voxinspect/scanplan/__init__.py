@@ -12,8 +12,15 @@ Typical use (CLI and GUI alike)::
 from freecad_voxinspect.scanplan.link import LinkError, LinkResult, send_program
 from freecad_voxinspect.scanplan.machine import CMM, LineScanner, Table
 from freecad_voxinspect.scanplan.plan import ScanPlan, plan_scan, predict_scan
-from freecad_voxinspect.scanplan.program import (DmeProgram, dme_program, plan_summary, plan_to_dict, read_program,
-                                                 write_plan_json, write_program)
+from freecad_voxinspect.scanplan.program import (
+    DmeProgram,
+    dme_program,
+    plan_summary,
+    plan_to_dict,
+    read_program,
+    write_plan_json,
+    write_program,
+)
 from freecad_voxinspect.scanplan.simulator import DmeSimulator
 
 __all__ = ["CMM", "LineScanner", "Table", "ScanPlan", "plan_scan", "predict_scan", "DmeProgram", "dme_program",

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from freecad_voxinspect.errors import InputError
+from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.scanplan.machine import CMM, Table
 from freecad_voxinspect.scanplan.orientations import Orientation, PlanningSurface, _rot_z, _Scene
 

@@ -32,8 +32,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
-from freecad_voxinspect.errors import InputError, VoxInspectError
-from freecad_voxinspect.progress import Cancelled, ProgressFn, null_progress
+from freecad_voxinspect.common.errors import InputError, VoxInspectError
+from freecad_voxinspect.common.progress import Cancelled, ProgressFn, null_progress
 from freecad_voxinspect.scanplan.machine import CMM
 from freecad_voxinspect.scanplan.program import DmeProgram, goto_axes, parse_error, parse_reply
 

@@ -18,9 +18,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from freecad_voxinspect.errors import InputError, VoxInspectError
-from freecad_voxinspect.nominal import Nominal
-from freecad_voxinspect.progress import ProgressFn, null_progress
+from freecad_voxinspect.common.errors import InputError, VoxInspectError
+from freecad_voxinspect.nominal.faces import Nominal
+from freecad_voxinspect.common.progress import ProgressFn, null_progress
 from freecad_voxinspect.scanplan.machine import CMM, LineScanner
 
 MAX_CANDIDATES = 7

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from freecad_voxinspect.progress import ProgressFn, null_progress
+from freecad_voxinspect.common.progress import ProgressFn, null_progress
 from freecad_voxinspect.scanplan.machine import CMM, LineScanner, Table
 from freecad_voxinspect.scanplan.orientations import Orientation, PlanningSurface, scene_for, visible_along
 

@@ -13,13 +13,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from freecad_voxinspect.errors import InputError
-from freecad_voxinspect.nominal import Nominal
-from freecad_voxinspect.progress import ProgressFn, null_progress, scaled
+from freecad_voxinspect.common.errors import InputError
+from freecad_voxinspect.nominal.faces import Nominal
+from freecad_voxinspect.common.progress import ProgressFn, null_progress, scaled
 from freecad_voxinspect.scanplan.layout import layout_cavities, placed_points, positions_of
 from freecad_voxinspect.scanplan.machine import CMM, LineScanner, Table
-from freecad_voxinspect.scanplan.orientations import (Orientation, PlanningSurface, candidate_orientations,
-                                                      planning_surface, select_orientations)
+from freecad_voxinspect.scanplan.orientations import (
+    Orientation,
+    PlanningSurface,
+    candidate_orientations,
+    planning_surface,
+    select_orientations,
+)
 from freecad_voxinspect.scanplan.passes import Pass, acquisition_time, plan_passes, safe_height
 
 
@@ -147,7 +152,7 @@ def predict_scan(nominal: Nominal, plan: ScanPlan, seed: int = 0, spacing: float
     ``sigma`` along the normal) and the fraction of the surface area it covers. Each head position of a pose
     is one virtual scan; its points are kept where a pass of that head sweeps its field of view over them.
     ``spacing`` defaults to about 60 000 samples over the surface."""
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     area = float(sum(max(f.area, 0.0) for f in nominal.faces))
     if not area > 0:

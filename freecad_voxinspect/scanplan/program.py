@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from freecad_voxinspect.errors import InputError, VoxInspectError
+from freecad_voxinspect.common.errors import InputError, VoxInspectError
 from freecad_voxinspect.scanplan.machine import CMM
 
 MAX_TAG = 99999

@@ -56,7 +56,7 @@ def workbench():
         type(Gui.activeWorkbench()).__name__
     OUT["commands"] = sorted(c for c in Gui.listCommands() if c.startswith("VoxInspect_"))
     OUT["import_types"] = {ext: App.getImportType(ext) for ext in ("ply", "e57", "xyz", "pcd")}
-    from freecad_voxinspect.freecad import panels
+    from freecad_voxinspect.workbench.gui import panels
 
     panels.QUIET = True
     toolbar = Gui.getMainWindow().findChild(__import__("PySide").QtGui.QToolBar, "VoxInspect")
@@ -69,7 +69,7 @@ def synthetic_results():
     import FreeCAD as App
     import FreeCADGui as Gui
 
-    from freecad_voxinspect.freecad import document
+    from freecad_voxinspect.workbench.app import document
 
     doc = App.newDocument("PinPlate")
     doc.UndoMode = 1
@@ -100,7 +100,7 @@ def results_panel():
 
     Gui.runCommand("VoxInspect_Inspect")
     QtGui.QApplication.processEvents()
-    from freecad_voxinspect.freecad.panels.inspect import InspectPanel
+    from freecad_voxinspect.workbench.gui.panels.inspect import InspectPanel
 
     dialog = Gui.Control.activeDialog()
     panel = S["inspect_panel"] = _find_panel(InspectPanel)
@@ -147,7 +147,7 @@ def results_panel():
 
 
 def _find_panel(cls):
-    from freecad_voxinspect.freecad import commands
+    from freecad_voxinspect.workbench.gui import commands
 
     assert isinstance(commands.last_panel, cls), commands.last_panel
     return commands.last_panel
@@ -189,7 +189,7 @@ def screenshot():
 
 @step
 def drawing():
-    from freecad_voxinspect.freecad import api
+    from freecad_voxinspect.workbench.app import api
 
     pdf = os.path.join(JOB["artifacts"], "plate_drawing.pdf")
     svg = os.path.join(JOB["artifacts"], "plate_drawing.svg")
@@ -210,7 +210,7 @@ def drawing():
 
 @step
 def undo():
-    from freecad_voxinspect.freecad import document
+    from freecad_voxinspect.workbench.app import document
 
     doc, plate = S["doc"], S["plate"]
     n_before = len(doc.Objects)
@@ -232,7 +232,7 @@ def headless_document():
 
     doc = App.openDocument(JOB["headless_fcstd"])
     QtGui.QApplication.processEvents()
-    from freecad_voxinspect.freecad import document
+    from freecad_voxinspect.workbench.app import document
 
     (group,) = document.result_groups(doc)
     nominal = group.Nominal
@@ -249,8 +249,8 @@ def headless_document():
 def import_scan():
     import FreeCAD as App
 
-    from freecad_voxinspect.freecad import importer
-    from freecad_voxinspect.freecad.panels.import_scan import ImportScanPanel
+    from freecad_voxinspect.workbench.app import importer
+    from freecad_voxinspect.workbench.gui.panels.import_scan import ImportScanPanel
 
     doc = App.newDocument("Lever")
     doc.UndoMode = 1
@@ -275,7 +275,7 @@ def lever_inspection():
     import FreeCAD as App
     import FreeCADGui as Gui
 
-    from freecad_voxinspect.freecad import api, document, parts
+    from freecad_voxinspect.workbench.app import api, document, parts
 
     doc = S["lever_doc"]
     lever = doc.addObject("Part::Feature", "Lever")
@@ -285,7 +285,7 @@ def lever_inspection():
     Gui.Selection.clearSelection()
     Gui.Selection.addSelection(lever)
     Gui.runCommand("VoxInspect_Inspect")  # through the panel: scan = the imported scan object, plan = the file
-    from freecad_voxinspect.freecad.panels.inspect import PLAN_FILE, InspectPanel
+    from freecad_voxinspect.workbench.gui.panels.inspect import PLAN_FILE, InspectPanel
 
     panel = _find_panel(InspectPanel)
     panel.plan.setCurrentIndex(panel.plan.findText(PLAN_FILE))
@@ -295,7 +295,7 @@ def lever_inspection():
     objs = panel.run()
     rows, progress_value = panel.table.rowCount(), panel.progress.bar.value()
     report = panel.export_report(os.path.join(JOB["artifacts"], "lever_report.pdf"))
-    from freecad_voxinspect.freecad import results_view
+    from freecad_voxinspect.workbench.gui import results_view
 
     group = document.result_groups(doc, lever)[-1]
     mode = results_view.layers(group)
@@ -305,7 +305,7 @@ def lever_inspection():
     toggled = results_view.layers(group)
     Gui.ActiveDocument.activeView().viewIsometric()
     Gui.SendMsgToActiveView("ViewFit")
-    from freecad_voxinspect.freecad import surface_map
+    from freecad_voxinspect.workbench.gui import surface_map
 
     smap = surface_map.get(group)
     view = Gui.ActiveDocument.ActiveView
@@ -334,7 +334,7 @@ def lever_inspection():
     # Callouts: one box per characteristic with a leader, no two overlapping, re-placed when the view turns.
     from PySide import QtGui
 
-    from freecad_voxinspect.freecad import callouts
+    from freecad_voxinspect.workbench.gui import callouts
 
     panel.layer_boxes["labels"].setChecked(True)
     Gui.ActiveDocument.activeView().viewIsometric()
@@ -398,7 +398,7 @@ def lever_inspection():
 def segment_panel():
     import FreeCAD as App
 
-    from freecad_voxinspect.freecad.panels.segment import SegmentPanel
+    from freecad_voxinspect.workbench.gui.panels.segment import SegmentPanel
 
     App.setActiveDocument(S["lever_doc"].Name)
     panel = SegmentPanel()
@@ -425,14 +425,14 @@ def segment_panel():
                       "variance_plot": not panel.variance_plot.pixmap().isNull()}
     panel.accept()
     OUT["segment"]["group_children"] = len(panel.group.Group)
-    from freecad_voxinspect.freecad import panels as panels_mod
+    from freecad_voxinspect.workbench.gui import panels as panels_mod
 
     OUT["segment"]["scan_choices"] = [o.Label for o in panels_mod.scan_objects(S["lever_doc"])]
     OUT["segment"]["preview_removed"] = panel._preview.node is None
     import colorsys
 
-    from freecad_voxinspect.freecad.panels.inspect import InspectPanel
-    from freecad_voxinspect.freecad.panels.segment import _verdict_like, palette, rebin
+    from freecad_voxinspect.workbench.gui.panels.inspect import InspectPanel
+    from freecad_voxinspect.workbench.gui.panels.segment import _verdict_like, palette, rebin
 
     OUT["segment"]["palette_verdict_like"] = sum(_verdict_like(colorsys.rgb_to_hsv(*c)[0]) for c in palette(40))
     thr = seg.threshold
@@ -449,7 +449,7 @@ def plan_panel():
     import FreeCADGui as Gui
     from PySide import QtGui
 
-    from freecad_voxinspect.freecad.panels.plan import PlanPanel, selected_faces, suggest_nominal
+    from freecad_voxinspect.workbench.gui.panels.plan import PlanPanel, selected_faces, suggest_nominal
     from freecad_voxinspect.plan.model import CHARACTERISTICS, Characteristic
 
     doc = S["lever_doc"]
@@ -497,7 +497,7 @@ def plan_panel():
     # Cancel undoes everything the panel did: the import, the add and delete, the saved characteristic.
     changes = panel.changes()
     panel.reject()
-    from freecad_voxinspect.freecad import plan_objects
+    from freecad_voxinspect.workbench.app import plan_objects
 
     after = plan_objects.read_plan(doc)
     OUT["plan"]["cancel"] = {"changes": changes,
@@ -516,7 +516,8 @@ def commands_and_preferences():
     import FreeCADGui as Gui
     from PySide import QtGui
 
-    from freecad_voxinspect.freecad import commands, preferences
+    from freecad_voxinspect.workbench.gui import commands
+    from freecad_voxinspect.workbench.app import preferences
 
     App = __import__("FreeCAD")
     App.setActiveDocument(S["lever_doc"].Name)
@@ -557,8 +558,8 @@ def commands_and_preferences():
 @step
 def cancel():
     """Cancel in the middle of an inspection: nothing is written, the document is unchanged."""
-    from freecad_voxinspect.freecad import api, document
-    from freecad_voxinspect.freecad.panels import ProgressBox
+    from freecad_voxinspect.workbench.app import api, document
+    from freecad_voxinspect.workbench.gui.panels import ProgressBox
 
     doc, lever = S["lever_doc"], S["lever"]
     before = sorted(o.Name for o in doc.Objects)

@@ -48,7 +48,7 @@ def workbench():
     from PySide import QtGui
 
     Gui.activateWorkbench("VoxInspectWorkbench")
-    from freecad_voxinspect.freecad import panels
+    from freecad_voxinspect.workbench.gui import panels
 
     panels.QUIET = True
     OUT["commands"] = sorted(c for c in Gui.listCommands() if c.startswith("VoxInspect_"))
@@ -62,9 +62,9 @@ def open_panel():
     import FreeCADGui as Gui
     from PySide import QtGui
 
-    from freecad_voxinspect.freecad import commands
-    from freecad_voxinspect.freecad.parts import build_part
-    from freecad_voxinspect.freecad.scanplan_panel import ScanPlanPanel
+    from freecad_voxinspect.workbench.gui import commands
+    from freecad_voxinspect.workbench.app.parts import build_part
+    from freecad_voxinspect.workbench.gui.scanplan_panel import ScanPlanPanel
 
     doc = App.newDocument("ScanPlanLever")
     doc.UndoMode = 1
@@ -85,7 +85,7 @@ def open_panel():
 
 @step
 def plan_four_cavities():
-    from freecad_voxinspect.freecad import scanplan_doc
+    from freecad_voxinspect.workbench.app import scanplan_doc
 
     panel, doc = S["panel"], S["doc"]
     undo0 = doc.UndoCount
@@ -109,7 +109,7 @@ def plan_four_cavities():
 
 @step
 def toggle_orientation():
-    from freecad_voxinspect.freecad import scanplan_doc
+    from freecad_voxinspect.workbench.app import scanplan_doc
 
     panel, doc = S["panel"], S["doc"]
     first = list(panel.plan.order)
@@ -279,7 +279,7 @@ def screenshots():
 
 @step
 def undo_in_gui():
-    from freecad_voxinspect.freecad import scanplan_doc
+    from freecad_voxinspect.workbench.app import scanplan_doc
 
     doc, panel = S["doc"], S["panel"]
     name = panel.predicted.Name

@@ -37,7 +37,7 @@ def main():
         ns = {"__name__": "__main__", "__file__": os.environ["VOXINSPECT_MACRO"]}
         exec(compile(open(ns["__file__"]).read(), ns["__file__"], "exec"), ns)
         result, fcstd, drawing, doc = ns["VOXINSPECT_BATCH"]
-        from freecad_voxinspect.freecad import document
+        from freecad_voxinspect.workbench.app import document
         groups = document.result_groups(doc)
         OUT.update(gui=bool(App.GuiUp), groups=[g.ResultName for g in groups], worst=result.summary.worst_cavity,
                    failed=list(result.failed), drawing=drawing, fcstd=fcstd,

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from gui_harness import run_flow
 
-from freecad_voxinspect.freecad import import_freecad
+from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 import Part  # noqa: E402,F401
 
-from freecad_voxinspect.freecad import document, preferences  # noqa: E402
+from freecad_voxinspect.workbench.app import document, preferences  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -35,10 +35,10 @@ def _headless_fcstd(path: Path) -> None:
 
 
 def _lever_inputs(tmp: Path) -> dict:
-    from freecad_voxinspect.cloud import write_cloud
-    from freecad_voxinspect.freecad.parts import build_part
-    from freecad_voxinspect.freecad.shapes import nominal_from_shape
-    from freecad_voxinspect.virtualscan import virtual_scan
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.workbench.app.parts import build_part
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     shape = build_part("latching_lever")[0]
     scan = virtual_scan(nominal_from_shape(shape, "latching_lever"), spacing=0.2, sigma=0.004, seed=3)
@@ -94,7 +94,7 @@ def test_workbench_installed_and_active(gui):
     assert {"VoxInspect_ImportScan", "VoxInspect_Plan", "VoxInspect_AddCharacteristic", "VoxInspect_Segment",
             "VoxInspect_Inspect", "VoxInspect_Drawing", "VoxInspect_Preferences"} <= set(gui["commands"])
     assert len(gui["toolbar_actions"]) >= 7
-    assert "freecad_voxinspect.freecad.importer" in gui["import_types"]["e57"]
+    assert "freecad_voxinspect.workbench.app.importer" in gui["import_types"]["e57"]
 
 
 def test_face_colours_annotations_and_icons(gui):
@@ -301,7 +301,7 @@ def test_plan_panel(gui):
 
 
 def _lever_shape():
-    from freecad_voxinspect.freecad.parts import build_part
+    from freecad_voxinspect.workbench.app.parts import build_part
 
     return build_part("latching_lever")[0]
 

@@ -1,0 +1,1 @@
+"""Shared by every stage, depending only on the standard library and numpy: the error family, progresscallbacks, array checks, option types (every default once), output safety and the guarded CAD read."""

@@ -1,0 +1,1 @@
+"""The nominal geometry as plain data (faces, surfaces, tessellations) and sampling it into points."""

@@ -1,0 +1,541 @@
+"""The inspection pipeline: a raw scan in any pose + the nominal + the plan → a verdict per characteristic.
+
+units check → segment (segment.py) → align (align.py: coarse pose search + robust ICP) → match faces and
+select their points (match.py) → measure (measure/) → decide (decide.py, ISO 14253-1) → the ``results.json``
+document. Nothing is guessed silently: a scan in metres is detected and scaled with a warning, a scan that does
+not fit the part (another part, 90 % outliers) leaves every characteristic "not measured" with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from freecad_voxinspect.register.align import align, screen_outliers
+from freecad_voxinspect.measure.decide import NOT_MEASURED, SEVERITY, decide_characteristic, worst_verdict
+from freecad_voxinspect.common.errors import InspectionError, VoxInspectError
+from freecad_voxinspect.register.match import match_faces
+from freecad_voxinspect.measure import INSTRUMENT_U, FacePoints, measure_characteristic
+from freecad_voxinspect.measure.bonus import material_condition, zone_limit
+from freecad_voxinspect.measure.features import (
+    DRAFT,
+    drafted_distance,
+    group_features,
+    nominal_distance,
+    nominal_size,
+    opposite_planes,
+    same_surface,
+)
+from freecad_voxinspect.nominal.faces import Nominal
+from freecad_voxinspect.plan.model import absolute_limits, is_face_name, parse_datum_ref
+from freecad_voxinspect.common.progress import ProgressFn, null_progress, scaled
+from freecad_voxinspect.nominal.sampling import sample_surface
+from freecad_voxinspect.segment.pipeline import segment
+
+MIN_FITNESS = 0.5  # below this share of scan points on the CAD after ICP, the scan is not of this part
+MAX_RESIDUAL_SIGMAS = 4.0  # a pose whose residuals (less a smooth warp) spread wider than this × σ̂ is no pose
+MAX_OFF_CAD = 0.03  # more than this share of the (outlier-screened) scan off the CAD: another part, or a
+#                    180° turn of a near-symmetric part (the lever turned leaves its pins off: 3.7–5 %)
+
+
+def pose_failure(alignment) -> str:
+    """'' when the pose can be measured from, else why not (the gates of the alignment quality)."""
+    q = alignment.quality
+    if q is None:
+        return "" if alignment.fitness >= MIN_FITNESS else (
+            f"only {alignment.fitness:.0%} of the scan lies on the CAD after alignment: the scan is not of "
+            "this part, or is mostly outliers")
+    if not np.all(np.isfinite(alignment.matrix)):
+        return "the alignment gave a non-finite transform: no pose"
+    if not np.isfinite(q.residual_sigma) or q.residual_sigma > MAX_RESIDUAL_SIGMAS * q.noise_sigma:
+        return (f"no reliable pose: the residuals spread {q.residual_sigma * 1000:.1f} µm (after removing a "
+                f"smooth warp) against a scanner noise of {q.noise_sigma * 1000:.1f} µm — a wrong pose, or a scan "
+                "of another part")
+    if q.explained < MIN_FITNESS:
+        return (f"only {q.explained:.0%} of the scan lies on the CAD after alignment: the scan is not of "
+                "this part, or is mostly outliers")
+    if q.off_cad > MAX_OFF_CAD:
+        return (f"the scan does not match the CAD ({q.off_cad:.0%} of the points off the CAD): a scan of another "
+                "part, or that many outliers")
+    return ""
+
+
+def check_units(points: np.ndarray, nominal: Nominal, scan_units: str = "auto") -> tuple:
+    """(points in mm, warning or ''): scale a scan in metres; refuse sizes that match neither mm nor m."""
+    if scan_units == "m":
+        return points * 1000.0, "scan converted from metres to millimetres (--scan-units m)"
+    if scan_units not in ("auto", "mm"):
+        raise VoxInspectError(f"unknown scan units '{scan_units}' (use mm, m or auto)")
+    cad = np.sort(nominal.bbox[1] - nominal.bbox[0])
+    centred = points[:: max(1, len(points) // 20000)]
+    centred = centred - centred.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    proj = centred @ vt.T
+    ext = np.sort(np.percentile(proj, 99.5, axis=0) - np.percentile(proj, 0.5, axis=0))
+    ratio = float(np.median(ext / np.maximum(cad, 1e-9)))
+    if 0.2 <= ratio <= 5:
+        return points, ""
+    if 0.0002 <= ratio <= 0.005:
+        if scan_units == "auto":
+            return points * 1000.0, (f"the scan is about 1/1000 of the CAD's size ({ext.max():.4g} vs "
+                                     f"{cad.max():.4g}): read as metres and converted to millimetres")
+        raise InspectionError(f"the scan is about 1/1000 of the CAD's size ({ext.max():.4g} vs {cad.max():.4g} mm):"
+                              " it looks like metres — use --scan-units m")
+    raise InspectionError(f"the scan's size ({ext.max():.4g}) does not match the CAD's ({cad.max():.4g} mm) in "
+                          "mm or in m: wrong units, or a scan of another part")
+
+
+def _finite_or_none(x):
+    return None if x is None or (isinstance(x, float) and math.isinf(x)) else x
+
+
+def not_measured_entry(ch, reason: str = "") -> dict:
+    """The results.json entry of a characteristic before (or instead of) its measurement."""
+    lo, hi = absolute_limits(ch)
+    return {"id": ch.id, "characteristic": ch.characteristic, "features": list(ch.features),
+            "datums": list(ch.datums), "nominal": ch.nominal, "lower": ch.lower, "upper": ch.upper,
+            "lower_limit": _finite_or_none(lo), "upper_limit": _finite_or_none(hi), "value": None,
+            "uncertainty": None, "verdict": NOT_MEASURED, "reason": reason, "methods": {}, "points_used": 0,
+            "label": ch.label}
+
+
+def _face_points(nominal: Nominal, name: str, matches: dict, cad_points: np.ndarray) -> FacePoints | None:
+    face = nominal.face(name)
+    m = matches.get(name)
+    if m is None or m.reason:
+        return None
+    return FacePoints(name, face.kind, face.params, cad_points[m.points])
+
+
+def _datum_faces(ch, plan) -> list:
+    """[(label, [face names])] of a characteristic's datum reference frame, in precedence order."""
+    out = []
+    for comp in ch.datums:
+        for label, _mods in parse_datum_ref(comp):
+            if is_face_name(label):
+                out.append((label, [label]))
+            else:
+                try:
+                    out.append((label, list(plan.datum(label).features)))
+                except KeyError:
+                    out.append((label, []))
+    return out
+
+
+# ------------------------------------------------------------------------------------ feature instances
+def _groups(nominal: Nominal, names) -> list:
+    return group_features([(n, nominal.face(n).kind, nominal.face(n).params) for n in names])
+
+
+def _window(ch, lo: float, hi: float) -> tuple:
+    """Where the CAD's own value of a dimension must lie for a feature (pair) to be the one the callout means:
+    within the limits (or at the nominal), plus a modelling slack."""
+    slack = max(0.005, 1e-4 * abs(ch.nominal))
+    lo = lo if math.isfinite(lo) else ch.nominal
+    hi = hi if math.isfinite(hi) else ch.nominal
+    return min(lo, ch.nominal) - slack, max(hi, ch.nominal) + slack
+
+
+def _fmt_groups(groups) -> str:
+    return ", ".join("+".join(g) for g in groups)
+
+
+def _pairs(ch, nominal: Nominal, lo: float, hi: float) -> tuple:
+    """(instances, reason, ignored) of a distance or an angle: each instance the two features measured against
+    each other. With the sides the STEP names, side 1 against side 2; otherwise the characteristic's features
+    grouped into features and paired. A distance keeps only the pairs whose CAD distance is the dimension's
+    (so a callout is never evaluated on two pieces of one plane, or on the wrong faces)."""
+    kind = ch.characteristic
+    if ch.sides:
+        s1, s2 = _groups(nominal, ch.sides[0]), _groups(nominal, ch.sides[1])
+        cands = [(a, b) for a in s1 for b in s2]
+        reuse = (len(s1) == 1, len(s2) == 1)
+    else:
+        gs = _groups(nominal, ch.features)
+        if len(gs) < 2:
+            return [], (f"{kind} needs two features: {_fmt_groups(gs)} lie(s) on one surface"), []
+        cands = [(gs[i], gs[j]) for i in range(len(gs)) for j in range(i + 1, len(gs))]
+        reuse = (False, False)
+    if kind == "angle":
+        return [cands[0]], "", []
+    face = nominal.face
+    lo_w, hi_w = _window(ch, lo, hi)
+    scored, seen = [], []
+    for a, b in cands:
+        fa, fb = face(a[0]), face(b[0])
+        if same_surface(fa.kind, fa.params, fb.kind, fb.params):
+            continue
+        d = nominal_distance(fa.kind, fa.params, fb.kind, fb.params)
+        if d is None and fa.kind == fb.kind == "plane":
+            d = drafted_distance(fa.params, fa.bbox.mean(axis=0), fb.params, fb.bbox.mean(axis=0))
+        if not ch.sides and len(cands) > 1 and fa.kind == fb.kind == "plane" \
+                and not opposite_planes(fa.params, fb.params, DRAFT):
+            continue  # a size (width, thickness) of several faces: the two sides face away from each other
+        seen.append((a, b, d))
+        if d is None:  # not parallel, or a surface kind without a single distance: nothing sound to measure
+            continue
+        if lo_w <= d <= hi_w:
+            scored.append((abs(d - ch.nominal), a, b))
+    if not scored:
+        if not seen:
+            return [], f"{kind} needs two features: its faces lie on one surface ({_fmt_groups(cands[0])})", []
+        shown = "; ".join(f"{'+'.join(a)} to {'+'.join(b)}: " + ("no single CAD distance" if d is None
+                                                                 else f"{d:.6g} mm") for a, b, d in seen[:4])
+        if all(d is None for _, _, d in seen):
+            return [], (f"{kind} between features without a single CAD distance (not parallel, or not "
+                        f"planes/axes): {shown}"), []
+        return [], (f"no pair of its features is {ch.nominal:.6g} mm apart in the CAD ({shown}"
+                    f"{'; …' if len(seen) > 4 else ''}): not the features the dimension means"), []
+    scored.sort(key=lambda t: t[0])
+    used_a, used_b, out = set(), set(), []
+    for _, a, b in scored:
+        ka, kb = tuple(a), tuple(b)
+        if (ka in used_a and not reuse[0]) or (kb in used_b and not reuse[1]):
+            continue
+        if not ch.sides and (ka in used_b or kb in used_a):
+            continue
+        used_a.add(ka)
+        used_b.add(kb)
+        out.append((a, b))
+    used = {f for a, b in out for f in a + b}
+    ignored = [f for f in ch.features if f not in used]
+    return out, "", ignored
+
+
+_FRAMED = ("position", "surface_profile", "line_profile", "symmetry")  # evaluated in a datum reference frame
+_NEEDS = {"diameter": ("cylinder", "sphere"), "radius": ("cylinder", "sphere"), "roundness": ("cylinder",),
+          "cylindricity": ("cylinder",), "flatness": ("plane",)}
+
+
+def characteristic_instances(ch, nominal: Nominal, lo: float, hi: float) -> tuple:
+    """(instances, reason, ignored faces): each instance is the list of features (lists of face names) one
+    evaluation of ``ch`` measures — one feature for a size, form, orientation or location tolerance, the two
+    features of a distance or angle. Faces of one surface are one feature; a callout on n features is n
+    instances. ``reason`` (no instance) says why nothing can be measured."""
+    kind = ch.characteristic
+    if kind == "angle" and not ch.sides and all(nominal.face(f).kind == "cone" for f in ch.features):
+        return [[g] for g in _groups(nominal, ch.features)], "", []  # the angle of each cone (sphere_cone.py)
+    if kind in ("distance", "angle"):
+        pairs, reason, ignored = _pairs(ch, nominal, lo, hi)
+        return [list(p) for p in pairs], reason, ignored
+    gs = _groups(nominal, ch.features)
+    if (kind in ("concentricity", "circular_runout", "total_runout") and not ch.datums) or kind == "symmetry":
+        return [gs], "", []  # the first feature against the second, as before; symmetry: both sides at once
+    ignored = []
+    want = _NEEDS.get(kind)
+    if want:
+        fit = [g for g in gs if nominal.face(g[0]).kind in want]
+        if fit and len(fit) < len(gs):
+            ignored = [f for g in gs if g not in fit for f in g]
+            gs = fit
+    if kind in ("diameter", "radius") and nominal.face(gs[0][0]).kind in ("cylinder", "sphere"):
+        lo_w, hi_w = _window(ch, lo, hi)
+        sizes = [nominal_size(nominal.face(g[0]).kind, nominal.face(g[0]).params, kind == "radius") for g in gs]
+        fit = [g for g, d in zip(gs, sizes) if d is not None and lo_w <= d <= hi_w]
+        if not fit:
+            return [], (f"no face of this {kind} has the nominal {ch.nominal:.6g} mm in the CAD ("
+                        + ", ".join(f"{'+'.join(g)}: {d:.6g}" for g, d in zip(gs, sizes) if d is not None)
+                        + "): not the feature the callout means"), []
+        ignored += [f for g in gs if g not in fit for f in g]
+        gs = fit
+    return [[g] for g in gs], "", ignored
+
+
+def _datum_feature(label: str, groups: list, nominal: Nominal, feature_points) -> tuple:
+    """(FacePoints of datum ``label``, reason): one feature (its faces' points together); the two opposite
+    planes of a width or slot → their centre plane (each side's points moved onto it by its nominal half
+    width, so the fitted plane is the mid-plane of the two sides); anything else (a pattern of holes, a
+    V of two planes) is not evaluated — an unsupported datum must not produce a wrong reference frame."""
+    faces = [nominal.face(g[0]) for g in groups]
+    width = len(groups) == 2 and all(f.kind == "plane" for f in faces) and opposite_planes(faces[0].params,
+                                                                                          faces[1].params)
+    if len(groups) > 1 and not width:
+        return None, (f"datum {label} is made of {len(groups)} features ({_fmt_groups(groups)}): a datum from a "
+                      "pattern or from several surfaces is not supported yet")
+    sides = [feature_points(g) for g in groups]
+    unseen = [why for fp, why, _ in sides if fp is None]
+    if unseen:
+        return None, f"datum {label}: " + "; ".join(unseen)
+    if not width:
+        fp = sides[0][0]
+        return FacePoints(label, fp.kind, fp.params, fp.points), ""
+    (a, _, _), (b, _, _) = sides
+    n = np.asarray(faces[0].params["normal"], float)
+    n = n / np.linalg.norm(n)
+    pa, pb = np.asarray(faces[0].params["point"], float), np.asarray(faces[1].params["point"], float)
+    c = (pa + pb) / 2
+    pts = np.vstack([a.points - n * float(n @ (pa - c)), b.points - n * float(n @ (pb - c))])
+    return FacePoints(label, "plane", {"normal": n, "point": c, "offset": float(n @ c)}, pts), ""
+
+
+def _badness(ch, value: float, lo: float, hi: float) -> float:
+    """How far a value is from the middle of its tolerance (larger = worse), to pick the worst instance."""
+    if ch.is_geometric:
+        return value
+    if math.isfinite(lo) and math.isfinite(hi) and hi > lo:
+        return abs(value - (lo + hi) / 2) / ((hi - lo) / 2)
+    if math.isfinite(hi):
+        return value - hi
+    if math.isfinite(lo):
+        return lo - value
+    return abs(value - ch.nominal)
+
+
+def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, seed: int = 0,
+                 instrument: float = INSTRUMENT_U) -> list:
+    """Measure and decide every characteristic; returns the results.json characteristic entries.
+
+    A characteristic on n features (an n× pattern, both sides of a width) is evaluated per feature instance
+    (:func:`characteristic_instances`): with more than one, the entry lists them under ``instances`` and its
+    own value/verdict are the worst instance's (reject > undecided > not measured > accept). A characteristic
+    without limits (basic, reference, no deviation) gets the verdict "info"."""
+    names = set(nominal.face_names)
+    out = []
+    memo: dict = {}
+    datum_memo: dict = {}
+
+    def face_points(name):  # one gather per face, however many characteristics use it
+        if name not in memo:
+            memo[name] = _face_points(nominal, name, matches, cad_points)
+        return memo[name]
+
+    def feature_points(group) -> tuple:
+        """(FacePoints of one feature — its faces' points together — or None, reason, unseen faces)."""
+        pts = [(f, face_points(f)) for f in group]
+        seen = [p for _, p in pts if p is not None]
+        unseen = [f for f, p in pts if p is None]
+        if not seen:
+            why = "; ".join(getattr(matches.get(f), "reason", "") or f"{f}: no scan points" for f in group)
+            return None, why, unseen
+        first = seen[0]
+        if len(seen) == 1:
+            return first, "", unseen
+        return FacePoints("+".join(p.name for p in seen), first.kind, first.params,
+                          np.vstack([p.points for p in seen])), "", unseen
+
+    for k, ch in enumerate(plan.characteristics):
+        rng = np.random.default_rng([seed, k])
+        lo, hi = absolute_limits(ch)
+        entry = not_measured_entry(ch)
+        missing = [f for f in ch.features if f not in names]
+        reasons = []
+        datums = {}
+        for label, faces in _datum_faces(ch, plan):
+            bad = [f for f in faces if f not in names]
+            if not faces or bad:
+                reasons.append(f"datum {label} has no valid face in the CAD" + (f" ({', '.join(bad)})" if bad else ""))
+                continue
+            if label not in datum_memo:
+                datum_memo[label] = _datum_feature(label, _groups(nominal, faces), nominal, feature_points)
+            fp, why = datum_memo[label]
+            if fp is None:
+                reasons.append(why)
+            else:
+                datums[label] = fp
+        if missing:
+            entry["reason"] = (f"face(s) {', '.join(missing)} not in the CAD (valid: Face1 … "
+                               f"Face{len(nominal.faces)})")
+            out.append(entry)
+            continue
+        common = [c for c in ch.datums if len(parse_datum_ref(c)) > 1]
+        if common and ch.characteristic in _FRAMED:
+            # the reference frame would take A-B as a secondary A and a tertiary B: a wrong frame, never a verdict
+            reasons.append(f"common datum {common[0]} in the reference frame is not supported yet")
+        if reasons:
+            entry["reason"] = "; ".join(reasons)
+            out.append(entry)
+            continue
+        material = material_condition(ch, plan)  # Ⓜ/Ⓛ bonus, datum shift, composite tier (measure/bonus.py)
+        instances, why, ignored = characteristic_instances(ch, nominal, lo, hi)
+        if instances and len(instances) > 1 and ch.characteristic == "position" and material and material.get("tier"):
+            instances = [[g for inst in instances for g in inst]]  # a composite tier evaluates the whole pattern
+        if not instances:
+            entry["reason"] = why
+            out.append(entry)
+            continue
+        lo_d = None if ch.is_geometric else _finite_or_none(lo)
+        hi_d = _finite_or_none(hi)
+        results = []
+        for inst in instances:
+            fps, why, unseen = [], [], []
+            for group in inst:
+                fp, r, u = feature_points(group)
+                unseen += u
+                if fp is None:
+                    why.append(r)
+                else:
+                    fps.append(fp)
+            faces = [f for g in inst for f in g]
+            if why:
+                results.append(dict(features=faces, value=None, uncertainty=None, verdict=NOT_MEASURED,
+                                    reason="; ".join(why), methods={}, points_used=0, unseen=unseen))
+                continue
+            m = measure_characteristic(ch.characteristic, fps, datums, ch.nominal, rng, instrument, material)
+            verdict = NOT_MEASURED
+            if m.value is not None:  # the zone applied: tolerance + bonus under Ⓜ/Ⓛ
+                verdict = decide_characteristic(m.value, m.uncertainty, lo_d, zone_limit(m, hi_d), ch.informational)
+            results.append(dict(features=faces, value=m.value, uncertainty=m.uncertainty, verdict=verdict,
+                                reason=m.reason, methods=m.methods, points_used=m.points_used, unseen=unseen))
+        verdict = worst_verdict(r["verdict"] for r in results)
+        measured = [r for r in results if r["value"] is not None]
+        worst = max(measured, key=lambda r: (SEVERITY[r["verdict"]], _badness(ch, r["value"], lo, hi)),
+                    default=None)
+        methods = dict(worst["methods"]) if worst is not None else {}
+        unseen = sorted({f for r in results for f in r["unseen"]}, key=lambda n: int(n[4:]))
+        if unseen:
+            methods["unseen_faces"] = unseen
+        if ignored:
+            methods["ignored_faces"] = list(ignored)
+        bad = [r for r in results if r["verdict"] == NOT_MEASURED]
+        reason = "; ".join(dict.fromkeys(
+            (f"{'+'.join(r['features'])}: " if len(results) > 1 else "") + (r["reason"] or "not measured")
+            for r in bad))
+        entry.update(value=worst["value"] if worst is not None else None,
+                     uncertainty=worst["uncertainty"] if worst is not None else None,
+                     methods=methods, points_used=int(sum(r["points_used"] for r in results)),
+                     reason=reason, verdict=verdict)
+        if len(results) > 1:
+            entry["instances"] = [{key: r[key] for key in ("features", "value", "uncertainty", "verdict",
+                                                           "points_used")}
+                                  | ({"reason": r["reason"]} if r["reason"] else {}) for r in results]
+        out.append(entry)
+    return out
+
+
+def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instrument: float = INSTRUMENT_U,
+            band: float | None = None, edge_margin: float = 0.15, scan_units: str = "auto", scan_name: str = "",
+            part_name: str | None = None, segment_options: dict | None = None,
+            progress: ProgressFn = null_progress) -> dict:
+    """Inspect one scan against the nominal and the plan; returns the ``results.json`` document."""
+    from freecad_voxinspect.common.options import check_number
+
+    instrument = check_number(instrument, "instrument", min=0)  # NaN/negative U would accept anything
+    edge_margin = check_number(edge_margin, "edge_margin", min=0)
+    if band is not None:
+        band = check_number(band, "band", min=0, min_inclusive=False)
+    t0 = time.perf_counter()
+    timings, warnings = {}, []
+
+    def lap(name, t):
+        timings[name] = round(time.perf_counter() - t, 4)
+        return time.perf_counter()
+
+    points = np.asarray(points, dtype=np.float64)
+    points, note = check_units(points, nominal, scan_units)
+    if note:
+        warnings.append(note)
+    t = time.perf_counter()
+    screening = screen_outliers(points, seed=seed)
+    n_read = len(points)
+    if screening.keep is not None:
+        points = points[screening.keep]
+        warnings.append(f"{screening.removed} isolated points ({screening.removed / n_read:.1%} of the scan) "
+                        "dropped as outliers before segmentation")
+    t = lap("screen", t)
+    progress(0.0, "segment")
+    seg = segment(points, seed=seed, progress=scaled(progress, 0.0, 0.45), **(segment_options or {}))
+    t = lap("segment", t)
+    progress(0.45, "sample nominal")
+    area = sum(f.area for f in nominal.faces)
+    spacing = max(0.03, float(np.sqrt(area / 120_000)))
+    samples = sample_surface(nominal, spacing=spacing, rng=np.random.default_rng(seed))
+    t = lap("nominal_samples", t)
+    toleranced = set(plan.faces()) if plan is not None else set()
+    result = {"part": part_name or nominal.name, "scan": scan_name, "points": int(n_read),
+              "units": "mm", "warnings": warnings}
+    if screening.keep is not None:
+        result["outliers_removed"] = screening.removed
+    try:
+        alignment = align(points, seg, nominal, samples, toleranced, seed=seed, sigma=screening.sigma or None,
+                          progress=scaled(progress, 0.45, 0.75))
+    except InspectionError as exc:
+        alignment = None
+        failure = str(exc)
+    t = lap("align", t)
+    if alignment is not None and pose_failure(alignment):
+        failure = pose_failure(alignment)
+        warnings.append(failure)
+        alignment_ok = False
+    else:
+        alignment_ok = alignment is not None
+    if alignment is not None:
+        result["alignment"] = alignment.to_json()
+        warnings.extend(alignment.notes)
+    else:
+        result["alignment"] = {"matrix": None, "rms": None, "notes": [failure]}
+        warnings.append(failure)
+    progress(0.75, "match")
+    clusters_json = [c.to_json() for c in seg.clusters]
+    if alignment_ok:
+        T = alignment.matrix
+        cad_points = points @ T[:3, :3].T + T[:3, 3]
+        warp = alignment.quality.smooth_residual if alignment.quality is not None else 0.0
+        band_used = band if band is not None else max(0.3, 5 * alignment.rms, 1.5 * warp)
+        matches, cluster_face = match_faces(cad_points, nominal, samples, seg.clusters, band=band_used,
+                                            edge_margin=edge_margin, order=seg.grid.order,
+                                            scan_spacing=screening.spacing or None)
+        for cj, name in zip(clusters_json, cluster_face):
+            cj["face"] = name
+        t = lap("match", t)
+        progress(0.85, "measure")
+        chars = measure_plan(plan, nominal, matches, cad_points, seed, instrument) if plan is not None else []
+        result["faces"] = {k: {"points": int(len(m.points)), "clusters": list(m.clusters), "reason": m.reason}
+                           for k, m in matches.items()}
+    else:
+        for cj in clusters_json:
+            cj["face"] = None
+        chars = [not_measured_entry(ch, failure) for ch in (plan.characteristics if plan is not None else ())]
+    t = lap("measure", t)
+    result["segmentation"] = {"voxels": list(seg.grid.shape), "noise_sigma": seg.sigma,
+                              "clusters": len(seg.clusters), "timings": seg.timings}
+    result["clusters"] = clusters_json
+    result["characteristics"] = chars
+    timings["total"] = round(time.perf_counter() - t0, 4)
+    result["timings"] = timings
+    progress(1.0, "done")
+    return result
+
+
+def _read_plan(cad_path, plan_path):
+    """The plan without re-reading the CAD: a protocol or plan.json as written (faces the CAD lacks are reported
+    per characteristic by ``measure_plan``, not fatal); without ``plan_path`` the CAD's own PMI / plan group."""
+    from freecad_voxinspect.plan import load_plan
+    from freecad_voxinspect.plan.model import Plan
+
+    if plan_path is None:
+        return load_plan(cad_path, None)
+    pp = Path(plan_path)
+    if not pp.is_file():
+        from freecad_voxinspect.common.errors import InputError
+
+        raise InputError("no such plan file", path=plan_path)
+    suffix = pp.suffix.lower()
+    if suffix == ".json":
+        return Plan.read(pp)
+    if suffix in (".csv", ".txt", ".xlsx", ".xlsm"):
+        from freecad_voxinspect.plan.protocol import read_protocol
+
+        return read_protocol(pp)
+    return load_plan(cad_path, plan_path)
+
+
+def inspect_files(cad_path, scan_path, plan_path=None, *, seed: int = 0, progress: ProgressFn = null_progress,
+                  **options) -> dict:
+    """File-level entry (CLI, batch): read the CAD (through the FreeCAD shell), the scan and the plan."""
+    from freecad_voxinspect.cloud.io import read_cloud
+    from freecad_voxinspect.workbench.app.shapes import load_nominal
+    from freecad_voxinspect.plan.model import face_range_text, unknown_faces
+
+    nominal = load_nominal(cad_path)
+    plan = _read_plan(cad_path, plan_path)
+    points = read_cloud(scan_path)
+    result = inspect(nominal, points, plan, seed=seed, scan_name=str(scan_path), part_name=Path(cad_path).stem,
+                     progress=progress, **options)
+    bad = unknown_faces(plan.faces(), nominal.face_names)
+    if bad:
+        result["warnings"].append(f"the plan names face(s) {', '.join(bad)} that {Path(cad_path).name} does not "
+                                  f"have (valid: {face_range_text(nominal.face_names)}): not measured")
+    return result

@@ -1,0 +1,223 @@
+"""Matching the aligned scan to the nominal faces, and selecting each face's points for measurement.
+
+Every aligned scan point takes the face of its nearest dense nominal sample. A face's points are those within
+``band`` of its exact surface and at least ``edge_margin`` away from the face's boundary (distance to points
+sampled along the boundary edges of its tessellation), so that fillets, edges and a bad cluster boundary
+cannot bias a measurement. Then the face's own surface (plane or cylinder) is fitted and points beyond 4
+robust σ of it are dropped twice: outliers and stray neighbours go, a real warp (which widens σ) stays.
+Each segmentation cluster is labelled with the face most of its points fall on (same type), so a face split
+into several clusters simply has several; a face with too few points is "not measured", with the reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from freecad_voxinspect.common.errors import VoxInspectError
+from freecad_voxinspect.segment.fit import axis_distances, fit_cylinder, fit_plane
+from freecad_voxinspect.nominal.faces import Nominal, NominalFace
+from freecad_voxinspect.nominal.sampling import SurfaceSamples
+from freecad_voxinspect.segment.voxel import stable_order
+
+
+@dataclass(frozen=True)
+class FaceMatch:
+    """Points (indices into the scan) selected for one nominal face, its clusters, and why it may be empty."""
+
+    name: str
+    points: np.ndarray
+    clusters: tuple
+    reason: str = ""
+
+
+def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
+    """Signed distance to the face's exact surface (outward positive) for planes and cylinders, else None."""
+    if face.kind == "plane":
+        n = np.asarray(face.params["normal"], float)
+        return (pts - np.asarray(face.params["point"], float)) @ n
+    if face.kind == "cylinder":
+        d = axis_distances(pts, np.asarray(face.params["center"], float), np.asarray(face.params["axis"], float))
+        r = d - float(face.params["radius"])
+        return r if face.params.get("convex", True) else -r
+    return None
+
+
+def boundary_points(face: NominalFace, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` along the boundary edges of the face's tessellation (edges used by 1 triangle)."""
+    tris = np.asarray(face.triangles, dtype=np.int64)
+    if len(tris) == 0:
+        return np.zeros((0, 3))
+    edges = np.sort(np.vstack([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    border = uniq[counts == 1]
+    v = np.asarray(face.vertices, float)
+    a, b = v[border[:, 0]], v[border[:, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    steps = np.maximum(1, np.ceil(length / spacing)).astype(int)
+    t = np.concatenate([np.arange(s) / s for s in steps])
+    idx = np.repeat(np.arange(len(border)), steps)
+    return a[idx] + (b - a)[idx] * t[:, None]
+
+
+def sample_edge_distances(nominal: Nominal, samples: SurfaceSamples, spacing: float) -> np.ndarray:
+    """Distance of every nominal sample to the boundary of its own face (computed on the samples, which are
+    far fewer than scan points; a scan point then inherits it from its nearest sample)."""
+    out = np.full(len(samples), np.inf)
+    order = np.argsort(samples.face, kind="stable")
+    bounds = np.searchsorted(samples.face[order], np.arange(len(nominal.faces) + 1))
+    for i, face in enumerate(nominal.faces):
+        idx = order[bounds[i]:bounds[i + 1]]
+        edge = boundary_points(face, max(spacing / 2, 0.01))
+        if len(idx) and len(edge):
+            out[idx], _ = cKDTree(edge).query(samples.points[idx], k=1, workers=-1)
+    return out
+
+
+def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -> np.ndarray:
+    """Mask of the points within k robust σ of the face's own fitted surface."""
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(rounds):
+        if keep.sum() < 12:
+            break
+        try:
+            if face.kind == "plane":
+                f = fit_plane(pts[keep])
+                res = (pts - f.point) @ f.normal
+            elif face.kind == "cylinder":
+                f = fit_cylinder(pts[keep], face.params["axis"], face.params["center"], face.params["radius"],
+                                 max_points=30_000)
+                res = axis_distances(pts, f.center, f.axis) - f.radius
+            else:
+                return keep
+        except VoxInspectError:
+            return keep
+        med = np.median(res[keep])
+        scale = 1.4826 * np.median(np.abs(res[keep] - med))
+        keep = np.abs(res - med) <= max(k * scale, 1e-6)
+    return keep
+
+
+def nearest_samples(points: np.ndarray, samples: SurfaceSamples, reach: float,
+                    order: np.ndarray | None = None) -> tuple:
+    """(distance, index) of every point's nearest nominal sample within ``reach`` (inf, len(samples) beyond).
+
+    ``order`` (e.g. the segmentation's voxel order) makes consecutive queries spatial neighbours, which
+    keeps the k-d tree walk in cache (~25 % faster on 10^6 points); the bound prunes far branches."""
+    if order is None:
+        return samples.tree.query(points, k=1, workers=-1, distance_upper_bound=reach)
+    d, i = samples.tree.query(np.take(points, order, axis=0), k=1, workers=-1, distance_upper_bound=reach)
+    dist, nearest = np.empty_like(d), np.empty_like(i)
+    dist[order], nearest[order] = d, i
+    return dist, nearest
+
+
+MIN_COVERAGE = 0.2       # share of a face's area that must hold scan points for it to count as scanned …
+MIN_DENSITY_RATIO = 0.2  # … at this share of the scan's typical point density at least
+COVERAGE_POINTS = 20_000  # the coverage test looks at up to this many of a face's points
+
+
+def face_coverage(face_samples: np.ndarray, pts: np.ndarray, radius: float, expected: float) -> tuple:
+    """(share of a face's nominal samples — its area — with a scan point within ``radius``, the median
+    number of other points within ``radius`` of each point over the ``expected`` number at the scan's typical
+    density). A scanned surface has ~1 (½ along its border); scattered outliers have a few %."""
+    if len(face_samples) == 0 or len(pts) == 0:
+        return 0.0, 0.0
+    tree = cKDTree(pts)
+    d, _ = tree.query(face_samples, k=1, distance_upper_bound=radius, workers=-1)
+    around = tree.query_ball_point(pts, radius, return_length=True, workers=-1) - 1
+    return float(np.isfinite(d).mean()), float(np.median(around)) / max(expected, 1e-12)
+
+
+def scan_spacing_estimate(points: np.ndarray, probe: int = 5000, k: int = 12) -> float:
+    """Typical distance between neighbouring scan points (k-th neighbour distance of probe points, as on a
+    surface: d_k ≈ spacing·√(k/π))."""
+    if len(points) <= k:
+        return 0.0
+    step = max(1, len(points) // probe)
+    d, _ = cKDTree(points).query(points[::step], k=k + 1, workers=-1)
+    return float(np.median(d[:, -1])) / float(np.sqrt(k / np.pi))
+
+
+def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
+                clusters, band: float = 0.3, edge_margin: float = 0.15, min_points: int = 20,
+                order: np.ndarray | None = None, scan_spacing: float | None = None) -> tuple:
+    """({face name: FaceMatch}, [face name or None per cluster]) for points already in CAD coordinates
+    (``order``: a spatially coherent permutation of the points, for speed only; ``scan_spacing``: the
+    scan's typical point spacing, estimated when not given).
+
+    A face counts as scanned only if its points (within the band, beyond the edge margin) cover ≥
+    ``MIN_COVERAGE`` of its interior (its nominal samples with a point within 2 spacings) at a local density ≥
+    ``MIN_DENSITY_RATIO`` of the scan's typical one (``face_coverage``): a face lying on the table, whose band
+    holds only scattered outliers and its neighbours' edge points, is "not scanned"."""
+    spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
+    if scan_spacing is None or not np.isfinite(scan_spacing) or scan_spacing <= 0:
+        scan_spacing = scan_spacing_estimate(points)
+    typical_density = 1.0 / max(scan_spacing, 1e-6) ** 2
+    sample_order = np.argsort(samples.face, kind="stable")
+    sample_bounds = np.searchsorted(samples.face[sample_order], np.arange(len(nominal.faces) + 1))
+    # a point within ``band`` of its face lies within sqrt(band² + spacing²) of a sample: farther ones match none
+    dist, nearest = nearest_samples(points, samples, band + 3 * spacing, order)
+    far = nearest >= len(samples)
+    nearest[far] = 0
+    face_of = samples.face[nearest].astype(np.int64)
+    face_of[far] = len(nominal.faces)  # past the last face: in no face's range below
+    edge_of_sample = sample_edge_distances(nominal, samples, spacing)
+    # distance of a point to its face's boundary ≥ that of its nearest sample minus their gap (conservative)
+    edge_dist = np.where(far, -np.inf, edge_of_sample[nearest] - np.where(far, 0.0, dist))
+    matches = {}
+    order = stable_order(face_of)
+    bounds = np.searchsorted(face_of[order], np.arange(len(nominal.faces) + 1))
+    for i, face in enumerate(nominal.faces):
+        cand = order[bounds[i]:bounds[i + 1]]
+        if len(cand) == 0:
+            matches[face.name] = FaceMatch(face.name, cand, (), f"{face.name} not scanned: no scan points on "
+                                                              "it (occluded or lying on the table)")
+            continue
+        d = surface_distance(face, points[cand])
+        near = np.abs(d) <= band if d is not None else dist[cand] <= band
+        cand = cand[near]
+        if edge_margin > 0:
+            cand = cand[edge_dist[cand] >= edge_margin]
+        # coverage of the face's interior (beyond the edge margin, where the neighbours' edge points are gone)
+        own = sample_order[sample_bounds[i]:sample_bounds[i + 1]]
+        inner = own[edge_of_sample[own] >= edge_margin] if edge_margin > 0 else own
+        if len(inner) == 0:
+            inner = own
+        if len(inner):
+            stride = max(1, len(cand) // COVERAGE_POINTS)
+            radius = 2.0 * max(spacing, scan_spacing * np.sqrt(stride))
+            coverage, density = face_coverage(samples.points[inner], points[cand[::stride]], radius,
+                                              np.pi * radius ** 2 * typical_density / stride)
+            if coverage < MIN_COVERAGE or density < MIN_DENSITY_RATIO:
+                matches[face.name] = FaceMatch(face.name, np.zeros(0, dtype=np.int64), (), (
+                    f"{face.name} not scanned: its {len(cand)} scan points away from its edges cover "
+                    f"{coverage:.0%} of its area at {min(density, 9.99):.0%} of the scan's point density "
+                    "(occluded, lying on the table, or only outliers in its band)"))
+                continue
+        if len(cand) >= 12:
+            cand = cand[_trim(face, points[cand])]
+        reason = ""
+        if len(cand) < min_points:
+            reason = (f"only {len(cand)} scan points on {face.name} away from its edges "
+                      f"(occluded, not scanned, or the scan is not of this part)")
+        matches[face.name] = FaceMatch(face.name, np.sort(cand), (), reason)
+    cluster_face = []
+    for c in clusters:
+        faces, counts = np.unique(face_of[c.points], return_counts=True)
+        best = int(faces[np.argmax(counts)])
+        share = counts.max() / len(c.points)
+        if best >= len(nominal.faces):  # most of the cluster is far from the CAD
+            cluster_face.append(None)
+            continue
+        nf = nominal.faces[best]
+        ok = share >= 0.5 and nf.kind == c.type
+        cluster_face.append(nf.name if ok else None)
+    per_face = {}
+    for c, name in zip(clusters, cluster_face):
+        if name:
+            per_face.setdefault(name, []).append(c.id)
+    matches = {k: FaceMatch(m.name, m.points, tuple(per_face.get(k, ())), m.reason) for k, m in matches.items()}
+    return matches, cluster_face

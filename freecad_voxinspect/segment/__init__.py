@@ -1,0 +1,1 @@
+"""Stage 1, segmentation (thesis Ch. 3): voxel grid → local fits → thresholds → clusters → planes andcylinders → refinement → remainder (cones, spheres, tori, free form). ``pipeline.segment`` runs it all."""

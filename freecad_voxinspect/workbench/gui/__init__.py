@@ -1,0 +1,1 @@
+"""The workbench GUI: commands, view providers, task panels, overlays. Panels call ``workbench.app.api``."""
