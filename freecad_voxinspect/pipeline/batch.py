@@ -209,7 +209,7 @@ def python_executable() -> str:
     exe = sys.executable or ""
     if os.path.basename(exe).lower().startswith("python"):
         return exe
-    venv = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "python"
+    venv = Path(__file__).resolve().parents[2] / ".venv" / "bin" / "python"
     for cand in (str(venv), shutil.which(f"python{sys.version_info.major}.{sys.version_info.minor}"),
                  shutil.which("python3")):
         if cand and os.path.exists(cand):

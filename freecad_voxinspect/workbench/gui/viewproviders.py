@@ -7,7 +7,7 @@ from pathlib import Path
 
 from freecad_voxinspect.workbench.app import Stateless
 
-ICONS = Path(__file__).resolve().parents[2] / "resources" / "icons"
+ICONS = Path(__file__).resolve().parents[3] / "resources" / "icons"
 
 
 def icon(name: str) -> str:
