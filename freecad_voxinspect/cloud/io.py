@@ -185,18 +185,9 @@ def _ply_element_bytes(body: bytes, offset: int, element: list, order: str) -> i
     if n == 0:
         return 0
     # fast path: every row has the lists of the first row (e.g. all triangles); checked on a strided view
-    layout, pos = [], offset
-    for p in props:
-        if p[1] == "list":
-            ct = np.dtype(order + p[2])
-            if pos + ct.itemsize > len(body):
-                return None
-            k = int(np.frombuffer(body, ct, 1, pos)[0])
-            layout += [(f"n_{p[0]}", order + p[2]), (p[0], order + p[3], (k,))]
-            pos += ct.itemsize + k * np.dtype(p[3]).itemsize
-        else:
-            layout.append((p[0], order + p[1]))
-            pos += np.dtype(p[1]).itemsize
+    layout: list = []
+    if _ply_row_end(body, offset, props, order, layout) is None:
+        return None
     row = np.dtype(layout)
     if offset + n * row.itemsize <= len(body):
         rows = np.frombuffer(body, row, n, offset)
@@ -204,18 +195,29 @@ def _ply_element_bytes(body: bytes, offset: int, element: list, order: str) -> i
             return n * row.itemsize
     pos = offset  # rows of different lengths: walk them
     for _ in range(n):
-        for p in props:
-            if p[1] == "list":
-                ct = np.dtype(order + p[2])
-                if pos + ct.itemsize > len(body):
-                    return None
-                k = int(np.frombuffer(body, ct, 1, pos)[0])
-                pos += ct.itemsize + k * np.dtype(p[3]).itemsize
-            else:
-                pos += np.dtype(p[1]).itemsize
-        if pos > len(body):
+        pos = _ply_row_end(body, pos, props, order)
+        if pos is None or pos > len(body):
             return None
     return pos - offset
+
+
+def _ply_row_end(body: bytes, pos: int, props: list, order: str, layout: list | None = None) -> int | None:
+    """Offset just past one binary PLY row starting at ``pos`` (None if a list count lies beyond the body);
+    with ``layout``, the row's numpy dtype fields (``n_NAME`` count + ``NAME`` items per list) are appended."""
+    for p in props:
+        if p[1] == "list":
+            ct = np.dtype(order + p[2])
+            if pos + ct.itemsize > len(body):
+                return None
+            k = int(np.frombuffer(body, ct, 1, pos)[0])
+            if layout is not None:
+                layout += [(f"n_{p[0]}", order + p[2]), (p[0], order + p[3], (k,))]
+            pos += ct.itemsize + k * np.dtype(p[3]).itemsize
+        else:
+            if layout is not None:
+                layout.append((p[0], order + p[1]))
+            pos += np.dtype(p[1]).itemsize
+    return pos
 
 
 def _ply_ascii_vertices(path: Path, body: bytes, before: list, after: list, count: int, names: list,
