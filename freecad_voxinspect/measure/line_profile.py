@@ -136,6 +136,25 @@ def _default_section_normal(face: FacePoints, inliers: np.ndarray) -> np.ndarray
     return plane_surface(inliers, face.params.get("normal"), face.name).fit.e1
 
 
+def _frames(datums: list) -> tuple:
+    """(measured datum frame, nominal datum frame, the 3 offset standard uncertainties); without datums the CAD
+    frame twice and zero offsets."""
+    if datums:
+        drf_m, drf_n = datum_frame(datums, measured=True), datum_frame(datums, measured=False)
+        offs = list(drf_m.offset_u) + [0.0] * (3 - len(drf_m.offset_u))
+    else:
+        drf_m = drf_n = DatumFrame(np.eye(3), np.zeros(3), ())
+        offs = [0.0, 0.0, 0.0]
+    return drf_m, drf_n, offs
+
+
+def _zone_std_u(filt, cells: float, fit_u: float, offs: list, lever: float, drf_m: DatumFrame) -> float:
+    """Standard uncertainty of a zone width: the filter's zone term over ``cells`` cells, the fit, the datum
+    offsets and the datum tilt over the lever arm."""
+    return math.sqrt(zone_u(filt.local_sigma, cells) ** 2 / 2 + fit_u ** 2 + sum(o * o for o in offs) / 3
+                     + (lever * drf_m.tilt_u) ** 2)
+
+
 @guarded
 def line_profile(feature: FacePoints, datums: list, instrument: float = INSTRUMENT_U,
                  section_normal=None, spacing: float = 1.0) -> Measurement:
@@ -160,12 +179,7 @@ def line_profile(feature: FacePoints, datums: list, instrument: float = INSTRUME
         ``value`` = 2·max |in-section deviation|; ``methods``: sections, spacing, worst section position,
         mean/max deviation, section_range.
     """
-    if datums:
-        drf_m, drf_n = datum_frame(datums, measured=True), datum_frame(datums, measured=False)
-        offs = list(drf_m.offset_u) + [0.0] * (3 - len(drf_m.offset_u))
-    else:
-        drf_m = drf_n = DatumFrame(np.eye(3), np.zeros(3), ())
-        offs = [0.0, 0.0, 0.0]
+    drf_m, drf_n, offs = _frames(datums)
     inliers, filtered, filt, fit_u, lever = _robust(feature)
     s_cad = unit(section_normal) if section_normal is not None else _default_section_normal(feature, inliers)
     s = unit(drf_n.direction(s_cad))
@@ -200,8 +214,7 @@ def line_profile(feature: FacePoints, datums: list, instrument: float = INSTRUME
                          f"(sections every {step:.3g} mm, {half * 2:.3g} mm thick)")
     value = 2 * abs(worst)
     cells = max(filt.cells * used / max(len(filtered), 1), 2.0)
-    u = math.sqrt(zone_u(filt.local_sigma, cells) ** 2 / 2 + fit_u ** 2 + sum(o * o for o in offs) / 3
-                  + (lever * drf_m.tilt_u) ** 2)
+    u = _zone_std_u(filt, cells, fit_u, offs, lever, drf_m)
     methods = {"robust_minimum_zone": value, "sections": len(ranges), "section_spacing": step,
                "section_normal": [float(x) for x in s_cad], "worst_section": fnum(worst_t),
                "max_deviation": worst, "mean_deviation": float(np.mean(dev)), "section_range": max(ranges),
@@ -217,17 +230,11 @@ def analytic_surface_profile(feature: FacePoints, datums: list, instrument: floa
     if feature.kind not in ("cone", "sphere", "torus"):
         raise Degenerate(f"surface profile of a {feature.kind} face ({feature.name}): not an analytic cone, sphere "
                          "or torus")
-    if datums:
-        drf_m, drf_n = datum_frame(datums, measured=True), datum_frame(datums, measured=False)
-        offs = list(drf_m.offset_u) + [0.0] * (3 - len(drf_m.offset_u))
-    else:
-        drf_m = drf_n = DatumFrame(np.eye(3), np.zeros(3), ())
-        offs = [0.0, 0.0, 0.0]
+    drf_m, drf_n, offs = _frames(datums)
     inliers, filtered, filt, fit_u, lever = _robust(feature)
     d, _ = deviation(feature.kind, _local_nominal(feature, drf_n), drf_m.to_local(filtered))
     value = 2 * float(np.abs(d).max())
-    u = math.sqrt(zone_u(filt.local_sigma, filt.cells) ** 2 / 2 + fit_u ** 2 + sum(o * o for o in offs) / 3
-                  + (lever * drf_m.tilt_u) ** 2)
+    u = _zone_std_u(filt, filt.cells, fit_u, offs, lever, drf_m)
     methods = {"robust_minimum_zone": value, "mean_deviation": float(np.mean(d)),
                "max_deviation": float(d[np.argmax(np.abs(d))]), "range": float(np.ptp(d))}
     return Measurement(value, expanded(2 * u, instrument), len(inliers), methods)
