@@ -34,25 +34,19 @@ die() { log "error: $*"; exit 2; }
 
 [ "$(id -u)" = 0 ] || die "needs root (debootstrap, chroot, mount)"
 
-# The Debian mirror the host uses (deb822 sources or sources.list), deb.debian.org otherwise.
-host_mirror() {
-  local m
+# The host's mirror of the Debian archive ARCHIVE (debian, debian-security) from its deb822 sources or
+# sources.list, deb.debian.org otherwise.
+host_archive_mirror() {
+  local archive=$1 m
   m=$(grep -hs -E '^\s*URIs:' /etc/apt/sources.list.d/*.sources 2>/dev/null | awk '{print $2}' \
-        | grep -E '/debian/?$' | head -1 || true)
+        | grep -E "/$archive/?\$" | head -1 || true)
   [ -n "$m" ] || m=$(grep -hs -E '^\s*deb\s' /etc/apt/sources.list /etc/apt/sources.list.d/*.list 2>/dev/null \
         | awk '{ for (i = 2; i <= NF; i++) if ($i ~ /^(http|https|file):/) { print $i; break } }' \
-        | grep -E '/debian/?$' | head -1 || true)
-  echo "${m:-http://deb.debian.org/debian}"
+        | grep -E "/$archive/?\$" | head -1 || true)
+  echo "${m:-http://deb.debian.org/$archive}"
 }
-host_security_mirror() {
-  local m
-  m=$(grep -hs -E '^\s*URIs:' /etc/apt/sources.list.d/*.sources 2>/dev/null | awk '{print $2}' \
-        | grep -E '/debian-security/?$' | head -1 || true)
-  [ -n "$m" ] || m=$(grep -hs -E '^\s*deb\s' /etc/apt/sources.list /etc/apt/sources.list.d/*.list 2>/dev/null \
-        | awk '{ for (i = 2; i <= NF; i++) if ($i ~ /^(http|https|file):/) { print $i; break } }' \
-        | grep -E '/debian-security/?$' | head -1 || true)
-  echo "${m:-http://deb.debian.org/debian-security}"
-}
+host_mirror() { host_archive_mirror debian; }
+host_security_mirror() { host_archive_mirror debian-security; }
 
 # ---- mounts (always undone on exit) -------------------------------------------------------------------
 MOUNTED=()
