@@ -7,9 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from freecad_voxinspect.segment.circles import kasa, lm_circle, lm_kasa, taubin
+from freecad_voxinspect.primitives.circle import kasa, lm_circle, lm_kasa, taubin
 from freecad_voxinspect.common.errors import VoxInspectError
-from freecad_voxinspect.segment.fit import fit_cylinder, fit_plane
+from freecad_voxinspect.primitives.cylinder import fit_cylinder
+from freecad_voxinspect.primitives.plane import fit_plane
 
 
 def short_arc(delta, n=30, trials=300, seed=0):
@@ -99,7 +100,7 @@ def test_cylinder_fit_reaches_the_scipy_least_squares_minimum():
     same geometric residuals, from a poor start (3° axis tilt, 0.2 mm centre offset, radius +30 %)."""
     from scipy.optimize import least_squares
 
-    from freecad_voxinspect.segment.fit import axis_distances
+    from freecad_voxinspect.primitives.cylinder import axis_distances
 
     rng = np.random.default_rng(7)
     pts = cylinder_points(rng)

@@ -28,3 +28,55 @@ def finite_rows(points: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
         return np.isfinite(points @ np.ones(points.shape[1]))
 
+
+
+def orthonormal_frame(axis: np.ndarray) -> tuple:
+    """Two unit vectors (e1, e2) completing ``axis`` to a right-handed orthonormal frame (e1, e2, axis).
+
+    The one frame helper of the project (segmentation, kernels, measurement, nominal sampling): e1 is
+    ``axis × x̂`` (``axis × ŷ`` when the axis is within 26° of x̂), normalised; e2 = axis × e1.
+
+    Parameters
+    ----------
+    axis : (3,) array_like
+        A direction (normalised here; must be non-zero and finite).
+
+    Returns
+    -------
+    (e1, e2) : tuple of (3,) ndarray
+
+    >>> e1, e2 = orthonormal_frame([0, 0, 2.0])
+    >>> e1.tolist(), e2.tolist()
+    ([0.0, 1.0, 0.0], [-1.0, 0.0, 0.0])
+    >>> bool(np.isclose(np.linalg.det(np.array([e1, e2, [0, 0, 1.0]])), 1.0))
+    True
+    """
+    u = np.asarray(axis, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(u, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+MAD_SCALE = 1.4826
+"""σ of a normal distribution per median absolute deviation (1 / Φ⁻¹(3/4))."""
+
+
+def mad_scale(values: np.ndarray) -> float:
+    """Robust standard deviation 1.4826·median(|v − median(v)|) (no floor: callers apply theirs).
+
+    Parameters
+    ----------
+    values : array_like
+        Residuals (any shape; flattened). Must not be empty.
+
+    Returns
+    -------
+    float
+
+    >>> mad_scale([1.0, 2.0, 3.0, 4.0, 100.0])
+    1.4826
+    """
+    v = np.asarray(values, dtype=np.float64)
+    return float(MAD_SCALE * np.median(np.abs(v - np.median(v))))

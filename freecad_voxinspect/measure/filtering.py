@@ -35,6 +35,8 @@ from numpy.polynomial import legendre
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from freecad_voxinspect.common.arrays import mad_scale
+
 MIN_POINTS = 60
 MAX_CELLS = 4_000_000
 
@@ -66,8 +68,7 @@ def robust_sigma(r: np.ndarray) -> float:
     """1.4826·MAD, floored at 1e-7 mm so that noise-free data keeps all its points."""
     if len(r) == 0:
         return 1e-7
-    med = np.median(r)
-    return max(1.4826 * float(np.median(np.abs(r - med))), 1e-7)
+    return max(mad_scale(r), 1e-7)
 
 
 def filter_residuals(coords: np.ndarray, r: np.ndarray, periods: tuple = (), degree: int = 4) -> SurfaceFilter:

@@ -5,8 +5,9 @@ noise-filtered surface (``filtering.py``) over the face that zone evaluations us
 Pipeline per face: LS fit on all points → filter the residuals → drop isolated outliers → LS refit on the
 inliers → filter again. Sign conventions come from the nominal parameters (plane normal outward,
 cylinder axis as in the CAD), so results are invariant to any rigid motion applied to points and nominal.
-(``freecad_voxinspect/segment/fit.py`` offers plain LS fits for segmentation; measurement keeps its own because it
-needs covariances, the outlier loop and the filtered surface.)
+The fits themselves are the project's kernels (``freecad_voxinspect/primitives``: the plane, the cylinder's
+Levenberg–Marquardt and the Kåsa start the segmentation uses too); this module adds what measurement needs on top:
+the nominal's sign conventions, the parameter covariance, the coverage, the outlier loop and the filtered surface.
 
 A face is usually measured by several characteristics (and serves as a datum for others), so the last
 surfaces are kept in a small cache keyed by a hash of the points and nominal parameters (bounded to
@@ -21,10 +22,14 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from freecad_voxinspect.common.arrays import orthonormal_frame
+from freecad_voxinspect.common.errors import VoxInspectError
 from freecad_voxinspect.measure.filtering import SurfaceFilter, filter_residuals
 from freecad_voxinspect.measure.result import Degenerate
+from freecad_voxinspect.primitives.circle import kasa
+from freecad_voxinspect.primitives.cylinder import fit_cylinder
+from freecad_voxinspect.primitives.plane import fit_plane, spreads
 
 
 _CACHE: OrderedDict = OrderedDict()
@@ -67,12 +72,9 @@ def unit(v) -> np.ndarray:
 
 
 def frame(w: np.ndarray) -> tuple:
-    """Two unit vectors completing ``w`` to a right-handed orthonormal frame (u, v, w)."""
-    w = unit(w)
-    a = np.eye(3)[int(np.argmin(np.abs(w)))]
-    u = np.cross(w, a)
-    u /= np.linalg.norm(u)
-    return u, np.cross(w, u)
+    """Two unit vectors completing ``w`` to a right-handed orthonormal frame (u, v, w): the project's one frame
+    (``common.arrays.orthonormal_frame``); an invalid ``w`` raises :class:`Degenerate`."""
+    return orthonormal_frame(unit(w))
 
 
 # ----------------------------------------------------------------------------------------------- plane
@@ -112,18 +114,16 @@ def fit_plane_ls(pts: np.ndarray, normal0=None, name: str = "face") -> PlaneLS:
     n = len(pts)
     if n < 3:
         raise Degenerate(f"{name}: only {n} points (at least 3 needed for a plane)")
-    c = pts.mean(axis=0)
-    q = pts - c
-    _, s, vt = np.linalg.svd(q, full_matrices=False)
+    collinear = f"{name}: the {n} points are collinear (or coincident): a plane is undefined"
+    try:
+        f = fit_plane(pts, None if normal0 is None else unit(normal0))
+    except VoxInspectError:
+        raise Degenerate(collinear) from None
+    s = spreads(pts, f)  # the singular values of the centred points
     if s[0] <= 1e-12 or s[1] <= 1e-9 * s[0]:
-        raise Degenerate(f"{name}: the {n} points are collinear (or coincident): a plane is undefined")
-    normal = vt[2]
-    if normal0 is not None and np.dot(normal, unit(normal0)) < 0:
-        normal = -normal
-    e1 = vt[0]
-    e2 = np.cross(normal, e1)
+        raise Degenerate(collinear)
     sigma = float(s[2] / math.sqrt(max(n - 3, 1)))
-    return PlaneLS(normal, c, e1, e2, sigma, np.array([s[0], s[1]]), n)
+    return PlaneLS(f.normal, f.point, f.e1, np.cross(f.normal, f.e1), sigma, s[:2], n)
 
 
 @dataclass(frozen=True)
@@ -210,18 +210,6 @@ class CylinderLS:
         return np.linalg.norm(q - np.outer(q @ self.axis, self.axis), axis=1)
 
 
-def _kasa(xy: np.ndarray) -> tuple:
-    """Algebraic circle fit (centre, radius) or None if degenerate."""
-    a = np.column_stack([xy, np.ones(len(xy))])
-    b = (xy ** 2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-    cx, cy = sol[0] / 2, sol[1] / 2
-    r2 = sol[2] + cx * cx + cy * cy
-    if not np.isfinite(r2) or r2 <= 0:
-        return None
-    return np.array([cx, cy]), float(math.sqrt(r2))
-
-
 def _angles(q2: np.ndarray) -> tuple:
     """Angular coverage and largest gap (degrees) of 2-D points around the origin."""
     th = np.sort(np.arctan2(q2[:, 1], q2[:, 0]))
@@ -250,13 +238,13 @@ def fit_cylinder_ls(pts: np.ndarray, axis0, center0, radius0: float, name: str =
     xy = np.column_stack([q @ u, q @ v])
     z = q @ w
     circle_only = bool(np.ptp(z) < 0.02 * max(radius0, 1e-9))
-    k = _kasa(xy)
-    if k is None:
-        start_xy, r_start = np.zeros(2), float(radius0)
-    else:
-        start_xy, r_start = k
-        if not (0.2 * radius0 < r_start < 5 * radius0):
-            start_xy, r_start = np.zeros(2), float(radius0)
+    try:
+        k = kasa(xy)
+    except VoxInspectError:
+        k = None
+    start_xy, r_start = np.zeros(2), float(radius0)
+    if k is not None and 0.2 * radius0 < k.radius < 5 * radius0:
+        start_xy, r_start = k.center, k.radius
 
     def unpack(p):
         if circle_only:
@@ -288,21 +276,32 @@ def fit_cylinder_ls(pts: np.ndarray, axis0, center0, radius0: float, name: str =
         cols += [-(radv @ u) / rho, -(radv @ v) / rho, -np.ones(len(rho))]
         return np.column_stack(cols)
 
-    p0 = np.array([start_xy[0], start_xy[1], r_start])
-    if not circle_only:
-        p0 = np.concatenate([[0.0, 0.0], p0])
-    res = least_squares(_res, p0, jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-14, gtol=1e-14,
-                        max_nfev=100 * (len(p0) + 1))
-    if not np.all(np.isfinite(res.x)):
+    # the kernel's Levenberg–Marquardt (axis fixed for a single ring), then this parametrisation's Jacobian at its
+    # minimum for the covariance: the tilt (a, b) of w + a·u + b·v and the axis point c0 + x·u + y·v
+    try:
+        kf = fit_cylinder(pts, w, c0 + start_xy[0] * u + start_xy[1] * v, r_start, max_points=max(n, 1),
+                          fixed_axis=circle_only)
+    except (VoxInspectError, np.linalg.LinAlgError):
+        raise Degenerate(f"{name}: the cylinder fit did not converge") from None
+    dw = float(kf.axis @ w)
+    if not (np.all(np.isfinite(kf.axis)) and np.all(np.isfinite(kf.center))) or abs(dw) < 1e-12:
         raise Degenerate(f"{name}: the cylinder fit did not converge")
-    a, b, x, y, r = unpack(res.x)
+    foot = kf.center + kf.axis * (float((c0 - kf.center) @ w) / dw) - c0  # the axis meets the plane ⊥ w at c0
+    solution = np.array([float(kf.axis @ u) / dw, float(kf.axis @ v) / dw, float(foot @ u), float(foot @ v),
+                         kf.radius])
+    p0 = solution[2:] if circle_only else solution
+    fun = _res(p0)
+    if not np.all(np.isfinite(fun)):
+        raise Degenerate(f"{name}: the cylinder fit did not converge")
+    a, b, x, y, r = unpack(p0)
     if r <= 0:
         raise Degenerate(f"{name}: the cylinder fit did not converge (radius {r:.4g})")
     d = unit(w + a * u + b * v)
     c = c0 + x * u + y * v
     npar = len(p0)
-    sigma = float(math.sqrt(np.sum(res.fun ** 2) / max(n - npar, 1)))
-    jtj = res.jac.T @ res.jac
+    sigma = float(math.sqrt(np.sum(fun ** 2) / max(n - npar, 1)))
+    jac_p = jac(p0)
+    jtj = jac_p.T @ jac_p
     try:
         small = np.linalg.inv(jtj) * sigma ** 2
     except np.linalg.LinAlgError:

@@ -20,6 +20,7 @@ from typing import Iterator, Optional, Sequence
 
 import numpy as np
 
+from freecad_voxinspect.common.arrays import orthonormal_frame
 from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.nominal.faces import Nominal
 
@@ -63,15 +64,6 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     return v / np.where(n > 0, n, 1.0)
 
 
-def _frame(axis: np.ndarray) -> tuple:
-    """Two unit vectors completing ``axis`` to a right-handed orthonormal frame."""
-    a = axis / np.linalg.norm(axis)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(a, e1)
-
-
 class _FaceTable:
     """Per-face constants and triangle tables (corner + two edge vectors, in 3D and unrolled) for drawing."""
 
@@ -91,7 +83,7 @@ class _FaceTable:
             p = f.params
             if f.kind == "cylinder":
                 axis = p["axis"] / np.linalg.norm(p["axis"])
-                u1, u2 = _frame(axis)
+                u1, u2 = orthonormal_frame(axis)
                 w = v[t] - p["center"]
                 theta = np.arctan2(w @ u2, w @ u1)
                 d = theta[:, 1:] - theta[:, :1]

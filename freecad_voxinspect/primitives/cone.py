@@ -10,18 +10,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.segment.fit import orthonormal_basis
+from freecad_voxinspect.common.arrays import orthonormal_frame
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
 from freecad_voxinspect.primitives.revolution import (
     axis_point_from_normals,
     estimate_normals,
     line_complex_axis,
     meridian,
+    normalise,
     perpendicular_axis,
-    solve,
-    subsample,
     tilted,
 )
+from freecad_voxinspect.primitives.lm import solve
 
 MIN_POINTS = 8
 MAX_HALF_ANGLE = np.radians(89.0)
@@ -69,12 +69,9 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     bad = invalid_input("cone", points, MIN_POINTS)
     if bad is not None:
         return bad
-    work, wn = subsample(points, normals, max_points)
-    origin = work.mean(axis=0)
-    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", work - origin, work - origin))))
+    q, wn, origin, scale = normalise(points, normals, max_points)
     if scale <= 0:
         return PrimitiveFit.failed("cone", "all points are equal", n)
-    q = (work - origin) / scale
     starts = []
     if guess is not None:
         starts.append(((guess["point"] - origin) / scale, np.asarray(guess["axis"], float),
@@ -98,7 +95,7 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
         starts = [min(starts, key=start_cost)]
     best = None
     for c0, u0, r0, a0 in starts:
-        e1, e2 = orthonormal_basis(u0)
+        e1, e2 = orthonormal_frame(u0)
 
         def residual(x, c0=c0, u0=u0, e1=e1, e2=e2):
             u = tilted(u0, x[0], x[1], (e1, e2))

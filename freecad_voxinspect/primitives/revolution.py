@@ -1,6 +1,5 @@
 """Shared helpers of the kernels: normals from neighbours, the axis of a surface of revolution, meridian
-coordinates, a numerical-Jacobian Levenberg–Marquardt driver and the local frame that keeps the solves well
-conditioned.
+coordinates, and the normalised coordinates that keep the solves well conditioned.
 
 The normal line of every point of a surface of revolution (cylinder, cone, torus) meets the axis. A line with
 direction ``u`` and moment ``m`` meets the normal line (p, n) iff ``u·(p × n) + m·n = 0`` — linear in (u, m)
@@ -12,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.segment.fit import levenberg_marquardt, orthonormal_basis
+from freecad_voxinspect.common.arrays import orthonormal_frame
 
 NEIGHBOURS = 10
 
@@ -74,7 +73,7 @@ def perpendicular_axis(normals: np.ndarray) -> np.ndarray:
 def axis_point_from_normals(points: np.ndarray, normals: np.ndarray, axis: np.ndarray) -> np.ndarray | None:
     """Least-squares meeting point of the normal lines projected on the plane ⊥ ``axis`` (level with the
     centroid); None when the projected normals are (nearly) parallel."""
-    e1, e2 = orthonormal_basis(axis)
+    e1, e2 = orthonormal_frame(axis)
     origin = points.mean(axis=0)
     q = np.column_stack([(points - origin) @ e1, (points - origin) @ e2])
     d = np.column_stack([normals @ e1, normals @ e2])
@@ -103,29 +102,28 @@ def meridian(points: np.ndarray, centre: np.ndarray, axis: np.ndarray) -> tuple:
 def tilted(u0: np.ndarray, a: float, b: float, basis: tuple | None = None) -> np.ndarray:
     """``u0`` tilted by (a, b) along its orthonormal complement ``basis`` (computed when None), renormalised
     (the LM axis parameters)."""
-    e1, e2 = orthonormal_basis(u0) if basis is None else basis
+    e1, e2 = orthonormal_frame(u0) if basis is None else basis
     u = u0 + a * e1 + b * e2
     return u / np.linalg.norm(u)
-
-
-def solve(residual, x0: np.ndarray, max_iter: int = 40) -> np.ndarray:
-    """Levenberg–Marquardt (``fit.levenberg_marquardt``) on ``residual(x)`` with a central-difference Jacobian."""
-    x0 = np.asarray(x0, dtype=np.float64)
-
-    def residuals_and_jacobian(x):
-        r = residual(x)
-        jac = np.empty((len(r), len(x)))
-        for i in range(len(x)):
-            h = 1e-6 * max(1.0, abs(x[i]))
-            dx = np.zeros_like(x)
-            dx[i] = h
-            jac[:, i] = (residual(x + dx) - residual(x - dx)) / (2 * h)
-        return r, jac
-
-    return levenberg_marquardt(residuals_and_jacobian, x0, max_iter=max_iter)
 
 
 def subsample(points: np.ndarray, normals: np.ndarray | None, max_points: int) -> tuple:
     """Every k-th point (and normal) so at most ``max_points`` remain (deterministic)."""
     step = max(1, len(points) // max_points)
     return points[::step], None if normals is None else normals[::step]
+
+
+def normalise(points: np.ndarray, normals: np.ndarray | None, max_points: int) -> tuple:
+    """(q, normals, origin, scale): every k-th point (and normal, :func:`subsample`) moved to the centroid
+    ``origin`` and divided by the rms distance ``scale`` from it (scale 0, q not divided, when all are equal) —
+    the well-conditioned coordinates the sphere, cone and torus solves run in.
+
+    >>> q, _, origin, scale = normalise(np.array([[1.0, 0, 0], [3.0, 0, 0]]), None, 100)
+    >>> q.tolist(), origin.tolist(), scale
+    ([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [2.0, 0.0, 0.0], 1.0)
+    """
+    work, wn = subsample(points, normals, max_points)
+    origin = work.mean(axis=0)
+    q = work - origin
+    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", q, q))))
+    return (q / scale if scale > 0 else q), wn, origin, scale

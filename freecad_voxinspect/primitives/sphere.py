@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.segment.fit import levenberg_marquardt
+from freecad_voxinspect.primitives.lm import levenberg_marquardt
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
-from freecad_voxinspect.primitives.revolution import subsample
+from freecad_voxinspect.primitives.revolution import normalise
 
 MIN_POINTS = 4
 
@@ -43,13 +43,9 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     bad = invalid_input("sphere", points, MIN_POINTS)
     if bad is not None:
         return bad
-    work, _ = subsample(points, None, max_points)
-    origin = work.mean(axis=0)
-    q = work - origin
-    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", q, q))))
+    q, _, origin, scale = normalise(points, None, max_points)
     if scale <= 0:
         return PrimitiveFit.failed("sphere", "all points are equal", n)
-    q = q / scale
     sv = np.linalg.svd(q - q.mean(axis=0), compute_uv=False)
     if sv[-1] <= 1e-9 * sv[0]:
         return PrimitiveFit.failed("sphere", "the points are coplanar: no sphere", n)

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.segment.circles import kasa
+from freecad_voxinspect.primitives.circle import kasa
 from freecad_voxinspect.common.errors import VoxInspectError
-from freecad_voxinspect.segment.fit import orthonormal_basis
+from freecad_voxinspect.common.arrays import orthonormal_frame
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
-from freecad_voxinspect.primitives.revolution import estimate_normals, line_complex_axis, meridian, solve, subsample, tilted
+from freecad_voxinspect.primitives.lm import solve
+from freecad_voxinspect.primitives.revolution import estimate_normals, line_complex_axis, meridian, normalise, tilted
 
 MIN_POINTS = 10
 
@@ -46,12 +47,9 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     bad = invalid_input("torus", points, MIN_POINTS)
     if bad is not None:
         return bad
-    work, wn = subsample(points, normals, max_points)
-    origin = work.mean(axis=0)
-    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", work - origin, work - origin))))
+    q, wn, origin, scale = normalise(points, normals, max_points)
     if scale <= 0:
         return PrimitiveFit.failed("torus", "all points are equal", n)
-    q = (work - origin) / scale
     if guess is not None:
         c0, u0 = (np.asarray(guess["centre"], float) - origin) / scale, np.asarray(guess["axis"], float)
         big, small = guess["major_radius"] / scale, guess["minor_radius"] / scale
@@ -67,7 +65,7 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
             return PrimitiveFit.failed("torus", f"no meridian circle ({exc})", n)
         big, small = float(circle.center[0]), float(circle.radius)
         c0 = c0 + float(circle.center[1]) * u0
-    e1, e2 = orthonormal_basis(u0)
+    e1, e2 = orthonormal_frame(u0)
 
     def residual(x):
         u = tilted(u0, x[0], x[1], (e1, e2))

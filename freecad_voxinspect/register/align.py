@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from freecad_voxinspect.common.arrays import mad_scale
 from freecad_voxinspect.common.errors import InspectionError
 from freecad_voxinspect.nominal.faces import Nominal
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
@@ -527,7 +528,7 @@ def pose_quality(points: np.ndarray, samples: SurfaceSamples, T: np.ndarray, sig
     coef = np.zeros(a.shape[1])
     e = r.copy()
     for _ in range(rounds):
-        scale = max(1.4826 * float(np.median(np.abs(e - np.median(e)))), sigma)
+        scale = max(mad_scale(e), sigma)
         c = 4.685 * scale
         w = np.clip(1.0 - (e / c) ** 2, 0.0, None) ** 2
         aw = a * w[:, None]
@@ -540,7 +541,7 @@ def pose_quality(points: np.ndarray, samples: SurfaceSamples, T: np.ndarray, sig
             break
         e = r - a @ coef
     field_r = a @ coef
-    resid_sigma = 1.4826 * float(np.median(np.abs(e - np.median(e))))
+    resid_sigma = mad_scale(e)
     ok = np.abs(e) <= 4 * sigma
     explained = float(ok.sum()) / len(points)
     # off the CAD: beyond the reach, or farther than OFF_CAD_SIGMAS·σ̂ (≥ OFF_CAD_MIN) from it once the smooth

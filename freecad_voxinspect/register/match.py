@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from freecad_voxinspect.common.arrays import mad_scale
 from freecad_voxinspect.common.errors import VoxInspectError
 from freecad_voxinspect.segment.fit import axis_distances, fit_cylinder, fit_plane
 from freecad_voxinspect.nominal.faces import Nominal, NominalFace
@@ -95,7 +96,7 @@ def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -
         except VoxInspectError:
             return keep
         med = np.median(res[keep])
-        scale = 1.4826 * np.median(np.abs(res[keep] - med))
+        scale = mad_scale(res[keep])
         keep = np.abs(res - med) <= max(k * scale, 1e-6)
     return keep
 

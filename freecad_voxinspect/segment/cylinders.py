@@ -20,9 +20,10 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from freecad_voxinspect.segment.circles import CircleFit, kasa, lm_circle, lm_kasa
+from freecad_voxinspect.common.arrays import mad_scale, orthonormal_frame
+from freecad_voxinspect.primitives.circle import CircleFit, kasa, lm_circle, lm_kasa
 from freecad_voxinspect.common.errors import VoxInspectError
-from freecad_voxinspect.segment.fit import CylinderFit, axis_distances, fit_cylinder, orthonormal_basis
+from freecad_voxinspect.primitives.cylinder import CylinderFit, axis_distances, fit_cylinder
 from freecad_voxinspect.segment.localfit import LocalFits
 from freecad_voxinspect.segment.refine import merged_roots
 from freecad_voxinspect.segment.voxel import VoxelGrid
@@ -116,11 +117,6 @@ def mlesac_cylinder(points: np.ndarray, centroids: np.ndarray, normals: np.ndarr
     return CylinderFit(axis, center, float(radius), float(np.sqrt(np.mean(res ** 2))), res)
 
 
-def _robust_scale(residuals: np.ndarray) -> float:
-    """1.4826·MAD: the inliers' σ when most residuals are inliers."""
-    return float(1.4826 * np.median(np.abs(residuals - np.median(residuals))))
-
-
 def _voxel_positions(grid: VoxelGrid, voxels: np.ndarray) -> np.ndarray:
     """Positions in ``grid.order`` of all points of ``voxels`` (vectorised CSR expansion)."""
     counts = grid.counts[voxels]
@@ -134,7 +130,7 @@ def _robust_circle(xy: np.ndarray, sigma: float, fit_circle) -> CircleFit:
     circle = fit_circle(xy, None)
     for _ in range(2):
         res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
-        keep = np.abs(res - np.median(res)) <= max(3 * _robust_scale(res), 3 * sigma)
+        keep = np.abs(res - np.median(res)) <= max(3 * mad_scale(res), 3 * sigma)
         if keep.sum() < 12:
             break
         circle = fit_circle(xy[keep], circle)
@@ -156,7 +152,7 @@ def irs_first_guess(points: np.ndarray, irs: np.ndarray, sigma: float) -> tuple:
         except VoxInspectError:
             continue
         res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
-        ranked.append((_robust_scale(res), k, xy, others))
+        ranked.append((mad_scale(res), k, xy, others))
     if not ranked:
         return None
     floor = min(r[0] for r in ranked)
@@ -170,7 +166,7 @@ def irs_first_guess(points: np.ndarray, irs: np.ndarray, sigma: float) -> tuple:
         except VoxInspectError:
             continue
         res = np.linalg.norm(xy - circle.center, axis=1) - circle.radius
-        scale = _robust_scale(res)
+        scale = mad_scale(res)
         if best is None or scale < best[3]:
             axis = irs[k]
             center = circle.center @ others + (points.mean(axis=0) @ axis) * axis
@@ -180,7 +176,7 @@ def irs_first_guess(points: np.ndarray, irs: np.ndarray, sigma: float) -> tuple:
 
 def _arc_coverage(points: np.ndarray, fit: CylinderFit) -> float:
     """Angular span (degrees) of the points around the axis, from a 72-sector occupancy."""
-    e1, e2 = orthonormal_basis(fit.axis)
+    e1, e2 = orthonormal_frame(fit.axis)
     d = points - fit.center
     ang = np.arctan2(d @ e2, d @ e1)
     sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 72).astype(int) % 72)
@@ -190,7 +186,7 @@ def _arc_coverage(points: np.ndarray, fit: CylinderFit) -> float:
 def _refine(points: np.ndarray, fit: CylinderFit, sigma: float) -> tuple:
     """LM fits on shrinking inlier bands (robust start → 3σ). Returns (fit, inlier mask at 3σ)."""
     res = axis_distances(points, fit.center, fit.axis) - fit.radius
-    start = max(3 * sigma, 3 * _robust_scale(res))
+    start = max(3 * sigma, 3 * mad_scale(res))
     for band in (start, max(3 * sigma, start / 3), 3 * sigma):
         inl = np.abs(res) <= band
         if inl.sum() < 12:

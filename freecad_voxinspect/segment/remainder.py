@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from freecad_voxinspect.common.arrays import mad_scale
 from freecad_voxinspect.primitives import PrimitiveFit, fit_primitive
 
 NORMAL_ANGLE = 15.0     # degrees between neighbouring normals of one smooth region
@@ -68,10 +69,6 @@ def smooth_regions(points: np.ndarray, min_points: int) -> tuple:
     return sorted(regions, key=len, reverse=True), normals
 
 
-def _robust(res: np.ndarray) -> float:
-    return float(1.4826 * np.median(np.abs(res - np.median(res))))
-
-
 def best_model(points: np.ndarray, normals: np.ndarray, sigma: float) -> tuple:
     """(fit, robust residual, inlier mask) of the model that explains ``points`` best, or (None, inf, None)."""
     step = max(1, len(points) // MAX_FIT_POINTS)
@@ -84,7 +81,7 @@ def best_model(points: np.ndarray, normals: np.ndarray, sigma: float) -> tuple:
             if not fit.ok:
                 break
             res = fit.residuals(points)
-            scale = max(_robust(res), sigma)
+            scale = max(mad_scale(res), sigma)
             sel = np.flatnonzero(np.abs(res) <= 3.0 * scale)[::step]
             if len(sel) < 12:
                 fit = None
@@ -92,7 +89,7 @@ def best_model(points: np.ndarray, normals: np.ndarray, sigma: float) -> tuple:
         if fit is None or not fit.ok:
             continue
         res = fit.residuals(points)
-        scale = _robust(res)
+        scale = mad_scale(res)
         inliers = np.abs(res) <= 3.0 * max(scale, sigma)
         if scale <= NOISE_FACTOR * sigma and inliers.mean() >= MIN_SHARE:
             candidates.append((fit, scale, inliers))
@@ -106,7 +103,7 @@ def best_model(points: np.ndarray, normals: np.ndarray, sigma: float) -> tuple:
         final = fit_primitive(fit.kind, points[inliers], normals=normals[inliers], guess=fit.params)
         if final.ok:
             res = final.residuals(points)
-            fit, scale, inliers = final, _robust(res), np.abs(res) <= 3.0 * max(_robust(res), sigma)
+            fit, scale, inliers = final, mad_scale(res), np.abs(res) <= 3.0 * max(mad_scale(res), sigma)
     if fit.kind == "cylinder" and inliers.sum() >= 12:
         # a drafted bore or pin: a cylinder explains a 0.5° cone within the noise, but the cone explains it
         # significantly better (χ² gain N·(rms_cyl² − rms_cone²)/σ² ≥ CONE_GAIN, half-angle CONE_MIN_DEG–10°)
@@ -117,7 +114,7 @@ def best_model(points: np.ndarray, normals: np.ndarray, sigma: float) -> tuple:
             rms_cone = float(np.sqrt(np.mean(cone.residuals(q) ** 2)))
             if len(q) * (rms_cyl ** 2 - rms_cone ** 2) / max(rms_cone, sigma) ** 2 >= CONE_GAIN:
                 res = cone.residuals(points)
-                fit, scale = cone, _robust(res)
+                fit, scale = cone, mad_scale(res)
                 inliers = np.abs(res) <= 3.0 * max(scale, sigma)
     return fit, scale, inliers
 
