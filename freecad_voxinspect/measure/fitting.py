@@ -92,6 +92,11 @@ class PlaneLS:
     n: int
 
     @property
+    def point(self) -> np.ndarray:
+        """The point of the plane (``centroid``): the name every plane result answers to."""
+        return self.centroid
+
+    @property
     def tilt_u(self) -> np.ndarray:
         """Standard uncertainty (rad) of the normal's tilt about e2 and e1 (towards e1, towards e2)."""
         return self.sigma / np.maximum(self.spread, 1e-12)
@@ -176,6 +181,11 @@ class CylinderLS:
     n: int
     circle_only: bool = False
     basis: np.ndarray = None
+
+    @property
+    def axis_point(self) -> np.ndarray:
+        """The point on the axis (``center``): the name every cylinder result answers to."""
+        return self.center
 
     def tilt_u_along(self, g: np.ndarray) -> float:
         """Standard uncertainty (rad) of the axis direction's tilt along unit vector ``g`` (⟂ axis)."""

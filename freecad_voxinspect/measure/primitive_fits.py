@@ -2,6 +2,10 @@
 the parameter covariance the uncertainty model needs, an isolated-outlier loop and the noise-filtered surface
 (``filtering.py``) for envelope sizes and zones — the sphere/cone counterparts of ``fitting.py``'s plane/cylinder.
 
+The solves are the project's kernels (``freecad_voxinspect/primitives``: ``sphere.fit`` and ``cone.fit`` with the
+nominal as the guess, on all points); the covariance is taken from this module's parametrisation at the kernel's
+minimum (its forward-difference Jacobian for the cone, as MINPACK reports it).
+
 Sphere: parameters centre (3) and radius; residual |p − c| − R; started from the algebraic (Kåsa) sphere.
 Cone: parameters axis tilt (2, about the nominal axis), axis point across the axis (2, at the points' mean axial
 position z̄), radius r̄ at z̄ and half angle α; residual (ρ − r̄ − (z − z̄)·tan α)·cos α, the distance to the cone
@@ -21,16 +25,30 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from freecad_voxinspect.measure.filtering import SurfaceFilter, filter_residuals
 from freecad_voxinspect.measure.fitting import frame, unit
 from freecad_voxinspect.measure.result import Degenerate
+from freecad_voxinspect.primitives import cone as cone_kernel
+from freecad_voxinspect.primitives import sphere as sphere_kernel
 
 
-def _cov(res, n: int, npar: int) -> tuple:
-    sigma = float(math.sqrt(np.sum(res.fun ** 2) / max(n - npar, 1)))
-    jtj = res.jac.T @ res.jac
+def _forward_jacobian(fun, x: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian with MINPACK's / scipy's default steps √eps·max(1, |xᵢ|)."""
+    x = np.asarray(x, dtype=np.float64)
+    f0 = fun(x)
+    cols = []
+    for i in range(len(x)):
+        h = np.finfo(float).eps ** 0.5 * (1.0 if x[i] >= 0 else -1.0) * max(1.0, abs(x[i]))
+        xh = x.copy()
+        xh[i] = x[i] + h
+        cols.append((fun(xh) - f0) / (xh[i] - x[i]))
+    return np.column_stack(cols)
+
+
+def _cov(fun: np.ndarray, jac: np.ndarray, n: int, npar: int) -> tuple:
+    sigma = float(math.sqrt(np.sum(fun ** 2) / max(n - npar, 1)))
+    jtj = jac.T @ jac
     try:
         cov = np.linalg.inv(jtj) * sigma ** 2
     except np.linalg.LinAlgError:
@@ -80,31 +98,20 @@ def fit_sphere_ls(pts: np.ndarray, center0, radius0: float, name: str = "face") 
     if sv[0] <= 1e-12 or sv[2] <= 1e-9 * sv[0]:
         raise Degenerate(f"{name}: the {n} points are coplanar (or collinear): a sphere is undefined")
     c0, r0 = np.asarray(center0, float).reshape(3), float(radius0)
-    a = np.column_stack([2 * pts, np.ones(n)])
-    sol, *_ = np.linalg.lstsq(a, (pts ** 2).sum(axis=1), rcond=None)
-    r2 = sol[3] + sol[:3] @ sol[:3]
-    if np.isfinite(r2) and r2 > 0 and 0.2 * r0 < math.sqrt(r2) < 5 * r0:
-        c0, r0 = sol[:3], math.sqrt(r2)
-
-    def fun(p):
-        return np.linalg.norm(pts - p[:3], axis=1) - p[3]
-
-    def jac(p):
-        q = pts - p[:3]
-        d = np.maximum(np.linalg.norm(q, axis=1), 1e-15)
-        return np.column_stack([-q / d[:, None], -np.ones(n)])
-
-    res = least_squares(fun, np.concatenate([c0, [r0]]), jac=jac, method="lm", x_scale="jac", xtol=1e-12,
-                        ftol=1e-14, gtol=1e-14, max_nfev=500)
-    if not np.all(np.isfinite(res.x)) or res.x[3] <= 0:
+    first = sphere_kernel.algebraic_sphere(pts)
+    if first is not None and 0.2 * r0 < first[1] < 5 * r0:
+        c0, r0 = first
+    kf = sphere_kernel.fit(pts, guess={"centre": c0, "radius": r0}, max_points=max(n, 1))
+    if not kf.ok:
         raise Degenerate(f"{name}: the sphere fit did not converge")
-    sigma, cov = _cov(res, n, 4)
-    r = float(res.x[3])
+    centre, r = kf.params["centre"], float(kf.params["radius"])
+    q = pts - centre
+    d = np.maximum(np.linalg.norm(q, axis=1), 1e-15)
+    sigma, cov = _cov(d - r, np.column_stack([-q / d[:, None], -np.ones(n)]), n, 4)
     if not np.isfinite(cov[3, 3]) or math.sqrt(max(cov[3, 3], 0)) > r or r > 100 * max(radius0, 1e-6):
         raise Degenerate(f"{name}: the points do not determine a sphere (radius {r:.4g} mm unstable)")
-    q = pts - res.x[:3]
-    dirs = q / np.maximum(np.linalg.norm(q, axis=1), 1e-15)[:, None]
-    return SphereLS(res.x[:3].copy(), r, sigma, cov, _cap(dirs), n)
+    dirs = q / d[:, None]
+    return SphereLS(centre.copy(), r, sigma, cov, _cap(dirs), n)
 
 
 @dataclass(frozen=True)
@@ -220,14 +227,20 @@ def fit_cone_ls(pts: np.ndarray, axis0, apex0, half_angle0: float, name: str = "
         rho = np.linalg.norm(q - np.outer(z, d), axis=1)
         return (rho - r - z * math.tan(al)) * math.cos(al)
 
-    res = least_squares(geometry, np.array([0, 0, 0, 0, r0, alpha0]), method="lm", x_scale="jac", xtol=1e-12,
-                        ftol=1e-14, gtol=1e-14, max_nfev=2000)
-    if not np.all(np.isfinite(res.x)):
-        raise Degenerate(f"{name}: the cone fit did not converge")
-    a, b, x, y, r, al = res.x
+    kf = cone_kernel.fit(pts, guess={"point": c0, "axis": w, "radius_at_point": r0, "half_angle": alpha0},
+                         max_points=max(n, 1))
+    if not kf.ok or float(kf.params["axis"] @ w) <= 1e-12:  # failed, or its opening turned away from the nominal's
+        raise Degenerate(f"{name}: the cone fit did not converge"
+                         + (f" ({kf.reason})" if not kf.ok and "half-angle" in kf.reason else ""))
+    d, al = kf.params["axis"], float(kf.params["half_angle"])
+    dw = float(d @ w)
+    foot = kf.params["point"] + d * (float((c0 - kf.params["point"]) @ w) / dw)  # the axis meets the plane ⊥ w at c0
+    r_foot = kf.params["radius_at_point"] + float((foot - kf.params["point"]) @ d) * math.tan(al)
+    x_min = np.array([float(d @ u) / dw, float(d @ v) / dw, float((foot - c0) @ u), float((foot - c0) @ v), r_foot, al])
+    a, b, x, y, r, al = x_min
     if not 0 < al < math.pi / 2:
         raise Degenerate(f"{name}: the cone fit did not converge (half angle {math.degrees(al):.4g}°)")
-    sigma, cov = _cov(res, n, 6)
+    sigma, cov = _cov(geometry(x_min), _forward_jacobian(geometry, x_min), n, 6)
     if not np.isfinite(cov[5, 5]) or math.sqrt(max(cov[5, 5], 0)) > 0.2:
         raise Degenerate(f"{name}: the points do not determine the cone's angle (too short or too few)")
     d = unit(w + a * u + b * v)

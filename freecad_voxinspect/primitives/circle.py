@@ -4,6 +4,11 @@ Kasa (1976) is the fastest algebraic fit but is biased towards small radii on sh
 is nearly unbiased; LM(Kasa) uses Kasa as the first guess of a Levenberg–Marquardt geometric fit, so it is
 both robust to the start and unbiased. All three take (N, 2) points and return centre, radius and the rms of
 the geometric residuals |p − c| − R.
+
+The one circle kernel of the project: the segmentation's IRS first guess (``segment/cylinders.py``), the torus
+kernel's meridian circle and the measurement's cylinder start (``measure/fitting.py``) use it. These 2-D fits raise
+:class:`VoxInspectError` on degenerate input (fewer than 3, equal or collinear points); they are not
+``PrimitiveFit`` kernels (those take 3-D points).
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from freecad_voxinspect.common.errors import VoxInspectError
 
 @dataclass(frozen=True)
 class CircleFit:
+    """Circle of ``radius`` around ``center`` (2,); ``rms`` of the geometric residuals."""
+
     center: np.ndarray
     radius: float
     rms: float
@@ -39,7 +46,27 @@ def _result(xy: np.ndarray, center: np.ndarray, radius: float) -> CircleFit:
 
 
 def kasa(xy: np.ndarray) -> CircleFit:
-    """Kasa's algebraic fit: linear least squares on x² + y² + D·x + E·y + F = 0."""
+    """Kasa's algebraic fit: linear least squares on x² + y² + D·x + E·y + F = 0 (in centred coordinates).
+
+    Parameters
+    ----------
+    xy : (N, 2) array_like
+        N ≥ 3 points, not collinear.
+
+    Returns
+    -------
+    CircleFit
+
+    Raises
+    ------
+    VoxInspectError
+        Fewer than 3, equal or collinear points.
+
+    >>> t = np.linspace(0, np.pi, 7)
+    >>> c = kasa(np.column_stack([1 + 2 * np.cos(t), -1 + 2 * np.sin(t)]))
+    >>> np.round(c.center, 12).tolist(), round(c.radius, 12)
+    ([1.0, -1.0], 2.0)
+    """
     xy = _check(xy)
     m = xy.mean(axis=0)
     d = xy - m
@@ -54,7 +81,12 @@ def kasa(xy: np.ndarray) -> CircleFit:
 
 
 def taubin(xy: np.ndarray) -> CircleFit:
-    """Taubin's algebraic fit (SVD form of Chernov's implementation)."""
+    """Taubin's algebraic fit (SVD form of Chernov's implementation); parameters as :func:`kasa`.
+
+    >>> t = np.linspace(0, 1, 9)
+    >>> round(taubin(np.column_stack([3 * np.cos(t), 3 * np.sin(t)])).radius, 12)
+    3.0
+    """
     xy = _check(xy)
     m = xy.mean(axis=0)
     d = xy - m
@@ -75,7 +107,23 @@ def taubin(xy: np.ndarray) -> CircleFit:
 
 
 def lm_circle(xy: np.ndarray, center0: np.ndarray, radius0: float) -> CircleFit:
-    """Geometric (orthogonal distance) circle fit by Levenberg–Marquardt from a first guess."""
+    """Geometric (orthogonal distance) circle fit by Levenberg–Marquardt from a first guess.
+
+    Parameters
+    ----------
+    xy : (N, 2) array_like
+    center0 : (2,) array_like
+    radius0 : float
+        First guess (e.g. :func:`kasa`'s).
+
+    Returns
+    -------
+    CircleFit
+
+    >>> t = np.linspace(0, 2, 12)
+    >>> round(lm_circle(np.column_stack([np.cos(t), np.sin(t)]), [0.1, 0.0], 1.2).radius, 9)
+    1.0
+    """
     xy = _check(xy)
     scale = max(float(radius0), 1e-9)
     origin = np.asarray(center0, dtype=np.float64)
@@ -94,6 +142,11 @@ def lm_circle(xy: np.ndarray, center0: np.ndarray, radius0: float) -> CircleFit:
 
 
 def lm_kasa(xy: np.ndarray) -> CircleFit:
-    """LM(Kasa): Kasa's fit as the first guess of the geometric LM fit (the thesis' choice)."""
+    """LM(Kasa): Kasa's fit as the first guess of the geometric LM fit (the thesis' choice).
+
+    >>> t = np.linspace(0, 2, 12)
+    >>> round(lm_kasa(np.column_stack([5 + np.cos(t), np.sin(t)])).radius, 9)
+    1.0
+    """
     first = kasa(xy)
     return lm_circle(xy, first.center, first.radius)

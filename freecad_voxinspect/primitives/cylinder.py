@@ -31,6 +31,11 @@ class CylinderFit:
     rms: float
     residuals: np.ndarray
 
+    @property
+    def axis_point(self) -> np.ndarray:
+        """The point on the axis (``center``): the name every cylinder result answers to."""
+        return self.center
+
 
 def axis_distances(points: np.ndarray, center: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """Distance of every point from the line ``center + t·axis`` (axis unit).

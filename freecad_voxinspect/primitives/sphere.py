@@ -23,6 +23,47 @@ def residuals(params: dict, points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(points - params["centre"], axis=1) - params["radius"]
 
 
+def _algebraic(q: np.ndarray) -> tuple | None:
+    """(centre, radius) of the linear least-squares sphere |q|² = 2c·q + (r² − |c|²) of well-scaled ``q``."""
+    a = np.column_stack([2 * q, np.ones(len(q))])
+    b = np.einsum("ij,ij->i", q, q)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    c0 = sol[:3]
+    r2 = sol[3] + c0 @ c0
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return c0, np.sqrt(r2)
+
+
+def algebraic_sphere(points: np.ndarray) -> tuple | None:
+    """(centre, radius) of the algebraic (linear least-squares, Kåsa-type) sphere — the kernel's first guess —
+    or None when it finds no real sphere (computed in centred, scaled coordinates).
+
+    Parameters
+    ----------
+    points : (N, 3) array_like
+        N ≥ 4 points.
+
+    Returns
+    -------
+    (centre (3,) ndarray, radius float) or None
+
+    >>> c, r = algebraic_sphere(np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]]) * 2 + 5)
+    >>> np.round(c, 12).tolist(), round(float(r), 12)
+    ([5.0, 5.0, 5.0], 2.0)
+    """
+    points = np.asarray(points, dtype=np.float64)
+    origin = points.mean(axis=0)
+    q = points - origin
+    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", q, q))))
+    if not scale > 0:
+        return None
+    first = _algebraic(q / scale)
+    if first is None:
+        return None
+    return origin + first[0] * scale, float(first[1] * scale)
+
+
 def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | None = None,
         max_points: int = 20_000) -> PrimitiveFit:
     """Least-squares sphere through ``points`` (N, 3); ``normals`` are not needed; ``guess`` (centre, radius)
@@ -52,14 +93,10 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     if guess is not None:
         c0, r0 = (np.asarray(guess["centre"], dtype=np.float64) - origin) / scale, guess["radius"] / scale
     else:
-        a = np.column_stack([2 * q, np.ones(len(q))])
-        b = np.einsum("ij,ij->i", q, q)
-        sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-        c0 = sol[:3]
-        r2 = sol[3] + c0 @ c0
-        if not np.isfinite(r2) or r2 <= 0:
+        first = _algebraic(q)
+        if first is None:
             return PrimitiveFit.failed("sphere", "the algebraic fit found no real sphere", n)
-        r0 = np.sqrt(r2)
+        c0, r0 = first
 
     def residual_and_jac(x):
         d = q - x[:3]

@@ -38,6 +38,11 @@ class CylinderCluster:
     voxels: np.ndarray   # voxel indices whose points mostly lie on the cylinder
     method: str          # "irs" or "mlesac"
 
+    @property
+    def axis_point(self) -> np.ndarray:
+        """The point on the axis (``center``): the name every cylinder result answers to."""
+        return self.center
+
 
 def mlesac_cost(residuals: np.ndarray, sigma: float, spread: float) -> np.ndarray:
     """Negative log-likelihood of residuals (H, N) under γ·N(0, σ) + (1 − γ)·U(spread), γ by a few EM steps
