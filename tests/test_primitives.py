@@ -149,8 +149,125 @@ def test_docstring_examples_run():
     import doctest
 
     from freecad_voxinspect import primitives
-    from freecad_voxinspect.primitives import cone, cylinder, plane, revolution, sphere, torus
+    from freecad_voxinspect.primitives import circle, cone, cylinder, lm, plane, revolution, sphere, torus
 
-    for mod in (primitives, cone, cylinder, plane, revolution, sphere, torus):
+    for mod in (primitives, circle, cone, cylinder, lm, plane, revolution, sphere, torus):
         result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert result.attempted > 0 and result.failed == 0, mod.__name__
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Contract of every kernel (#14: one kernel per surface type, used by segmentation and measurement alike)
+
+def _moved(points, seed):
+    q, shift = _pose(1000 + seed)
+    return points @ q.T + shift, q, shift
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_kernel_interface(kind):
+    """Every kernel module offers fit(points, normals=None, guess=None) -> PrimitiveFit and residuals(params,
+    points), and the PrimitiveFit's residuals are the module's."""
+    from freecad_voxinspect.primitives import kernel
+
+    mod = kernel(kind)
+    points, _, _ = sample(kind, seed=3, sigma=SIGMA, n=3000)
+    fit = mod.fit(points)
+    assert isinstance(fit, PrimitiveFit) and fit.ok and fit.kind == kind and fit.n == len(points)
+    assert np.array_equal(fit.residuals(points), mod.residuals(fit.params, points))
+    assert fit.rms == pytest.approx(float(np.sqrt(np.mean(fit.residuals(points) ** 2))), rel=1e-9)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fit_is_invariant_to_rigid_motions(kind):
+    """The same points in another pose give the same surface: equal residuals point by point (up to the sign of
+    an unoriented plane's normal)."""
+    points, _, _ = sample(kind, seed=4, sigma=SIGMA, n=3000)
+    moved, _, _ = _moved(points, 4)
+    a, b = fit_primitive(kind, points), fit_primitive(kind, moved)
+    assert a.ok and b.ok
+    ra, rb = a.residuals(points), b.residuals(moved)
+    if kind == "plane":
+        rb = rb * np.sign(ra @ rb)
+    assert np.max(np.abs(ra - rb)) < 1e-7
+    assert a.rms == pytest.approx(b.rms, rel=1e-6)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fit_is_deterministic(kind):
+    points, _, _ = sample(kind, seed=5, sigma=SIGMA, n=3000)
+    a, b = fit_primitive(kind, points), fit_primitive(kind, points.copy())
+    assert a.to_json() == b.to_json() and a.rms == b.rms
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_refit_from_its_own_guess_is_a_fixed_point(kind):
+    """A fit started from a previous result's params (what the segmentation's refit on all inliers does) lands on
+    the same surface."""
+    points, _, _ = sample(kind, seed=6, sigma=SIGMA, n=3000)
+    first = fit_primitive(kind, points)
+    again = fit_primitive(kind, points, guess=first.params)
+    assert again.ok
+    assert np.max(np.abs(first.residuals(points) - again.residuals(points))) < 1e-8
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_residuals_are_signed_orthogonal_distances(kind):
+    """Points moved by δ along the true surface normal (outward for closed surfaces) have residual ±δ (+δ for
+    all but the plane, whose normal's sign is the caller's choice)."""
+    points, _, normals = sample(kind, seed=7, n=3000)
+    fit = fit_primitive(kind, points)
+    delta = 0.01
+    res = fit.residuals(points + delta * normals)
+    if kind == "plane":
+        res = np.abs(res)
+    assert np.allclose(res, delta, atol=1e-7)
+
+
+def test_measurement_uses_the_segmentation_kernels():
+    """One estimator per surface: measurement's LS plane, cylinder, sphere and cone are the kernels' surfaces
+    (to 1e-9 mm), from the nominal as first guess."""
+    from freecad_voxinspect.measure.fitting import fit_cylinder_ls, fit_plane_ls
+    from freecad_voxinspect.measure.primitive_fits import fit_cone_ls, fit_sphere_ls
+    from freecad_voxinspect.primitives.cylinder import fit_cylinder
+
+    pts, true, _ = sample("plane", seed=8, sigma=SIGMA)
+    m, k = fit_plane_ls(pts, true["normal"]), fit_primitive("plane", pts, guess={"normal": true["normal"]})
+    assert np.allclose(m.normal, k.params["normal"], atol=1e-12) and np.allclose(m.point, k.params["point"])
+
+    pts, true, _ = sample("cylinder", seed=8, sigma=SIGMA)
+    centre0 = pts.mean(axis=0)
+    m = fit_cylinder_ls(pts, true["axis"], centre0, 2.1)
+    k = fit_cylinder(pts, m.axis, m.axis_point, m.radius, max_points=len(pts))
+    assert abs(m.radius - k.radius) < 1e-9 and np.linalg.norm(m.axis_point - k.axis_point) < 1e-9
+
+    pts, true, _ = sample("sphere", seed=8, sigma=SIGMA, variant=1)
+    m = fit_sphere_ls(pts, true["centre"] + 0.1, 5.2)
+    k = fit_primitive("sphere", pts, guess={"centre": m.center, "radius": m.radius})
+    assert abs(m.radius - k.params["radius"]) < 1e-9 and np.linalg.norm(m.center - k.params["centre"]) < 1e-9
+
+    pts, true, _ = sample("cone", seed=8, sigma=SIGMA, variant=1)
+    m = fit_cone_ls(pts, true["axis"], true["apex"], true["half_angle"] * 1.01)
+    k = fit_primitive("cone", pts, guess={"point": m.center, "axis": m.axis, "radius_at_point": m.radius,
+                                          "half_angle": m.half_angle})
+    assert abs(m.half_angle - k.params["half_angle"]) < 1e-9 and np.linalg.norm(m.apex - k.params["apex"]) < 1e-8
+
+
+def test_frame_and_mad_are_one_helper_each():
+    """The segmentation, measurement and sampling frames are common.arrays.orthonormal_frame; the robust scale
+    is common.arrays.mad_scale (callers keep their floors)."""
+    from freecad_voxinspect.common.arrays import mad_scale, orthonormal_frame
+    from freecad_voxinspect.measure.filtering import robust_sigma
+    from freecad_voxinspect.measure.fitting import frame
+    from freecad_voxinspect.segment.fit import orthonormal_basis
+
+    w = np.array([0.3, -0.5, 0.8])
+    e1, e2 = orthonormal_frame(w)
+    assert np.allclose(np.array([e1, e2, w / np.linalg.norm(w)]) @ np.array([e1, e2, w / np.linalg.norm(w)]).T,
+                       np.eye(3), atol=1e-15)
+    assert np.linalg.det(np.array([e1, e2, w / np.linalg.norm(w)])) == pytest.approx(1.0)
+    for other in (frame, orthonormal_basis):
+        assert all(np.array_equal(a, b) for a, b in zip(other(w), (e1, e2)))
+    r = np.random.default_rng(0).normal(0, 2.0, 20001)
+    assert mad_scale(r) == pytest.approx(2.0, rel=0.03)
+    assert robust_sigma(r) == mad_scale(r) and robust_sigma(np.zeros(10)) == 1e-7

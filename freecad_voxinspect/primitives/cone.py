@@ -57,6 +57,21 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     Returns a failed :class:`PrimitiveFit` (never raises) for too few points, points whose normals meet no
     common axis, or a half-angle of 0 (a cylinder: the apex at infinity) or ≥ 89° (a plane).
 
+    Parameters
+    ----------
+    points : (N, 3) array_like
+    normals : (N, 3) array_like, optional
+        For the first guess (estimated from the 10 nearest neighbours when None).
+    guess : dict, optional
+        A previous result's ``params`` (apex, axis, half_angle, point, radius_at_point): replaces the first guess.
+    max_points : int
+        The solve uses every k-th point (fewer than 2·max_points); ``rms`` covers all points.
+
+    Returns
+    -------
+    PrimitiveFit
+        ``params`` apex, axis, half_angle, point, radius_at_point; ``ok=False`` with a ``reason`` on degenerate input (never raises on data).
+
     >>> rng = np.random.default_rng(2)
     >>> h, t = rng.uniform(1, 5, 2000), rng.uniform(0, 2 * np.pi, 2000)
     >>> r = h * np.tan(np.radians(20))

@@ -65,14 +65,44 @@ def line_complex_axis(points: np.ndarray, normals: np.ndarray) -> tuple:
 
 
 def perpendicular_axis(normals: np.ndarray) -> np.ndarray:
-    """The direction the normals are most nearly perpendicular to (a cylinder's or a small-angle cone's axis)."""
+    """The direction the normals are most nearly perpendicular to (a cylinder's or a small-angle cone's axis).
+
+    Parameters
+    ----------
+    normals : (N, 3) ndarray
+        Unit normals (their signs do not matter).
+
+    Returns
+    -------
+    (3,) ndarray
+        Unit direction (sign arbitrary).
+
+    >>> t = np.linspace(0, 3, 30)
+    >>> np.abs(perpendicular_axis(np.column_stack([np.cos(t), np.sin(t), 0 * t]))).round(9).tolist()
+    [0.0, 0.0, 1.0]
+    """
     _, vec = np.linalg.eigh(normals.T @ normals)
     return vec[:, 0]
 
 
 def axis_point_from_normals(points: np.ndarray, normals: np.ndarray, axis: np.ndarray) -> np.ndarray | None:
     """Least-squares meeting point of the normal lines projected on the plane ⊥ ``axis`` (level with the
-    centroid); None when the projected normals are (nearly) parallel."""
+    centroid); None when the projected normals are (nearly) parallel.
+
+    Parameters
+    ----------
+    points, normals : (N, 3) ndarray
+    axis : (3,) ndarray
+        Unit axis direction.
+
+    Returns
+    -------
+    (3,) ndarray or None
+
+    >>> t = np.linspace(0, 3, 30); n = np.column_stack([np.cos(t), np.sin(t), 0 * t])
+    >>> (axis_point_from_normals(2 * n + [1, 2, 0], n, np.array([0, 0, 1.0])).round(9) + 0.0).tolist()
+    [1.0, 2.0, 0.0]
+    """
     e1, e2 = orthonormal_frame(axis)
     origin = points.mean(axis=0)
     q = np.column_stack([(points - origin) @ e1, (points - origin) @ e2])
@@ -92,7 +122,11 @@ def axis_point_from_normals(points: np.ndarray, normals: np.ndarray, axis: np.nd
 
 
 def meridian(points: np.ndarray, centre: np.ndarray, axis: np.ndarray) -> tuple:
-    """(h, ρ): height along ``axis`` from ``centre`` and distance from the axis of every point."""
+    """(h, ρ): height along ``axis`` from ``centre`` and distance from the axis of every point.
+
+    >>> meridian(np.array([[3.0, 4, 2]]), np.zeros(3), np.array([0, 0, 1.0]))
+    (array([2.]), array([5.]))
+    """
     d = points - centre
     h = d @ axis
     rho = np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - h ** 2, 0.0))
@@ -101,14 +135,22 @@ def meridian(points: np.ndarray, centre: np.ndarray, axis: np.ndarray) -> tuple:
 
 def tilted(u0: np.ndarray, a: float, b: float, basis: tuple | None = None) -> np.ndarray:
     """``u0`` tilted by (a, b) along its orthonormal complement ``basis`` (computed when None), renormalised
-    (the LM axis parameters)."""
+    (the LM axis parameters).
+
+    >>> tilted(np.array([0, 0, 1.0]), 0.0, 0.0).tolist()
+    [0.0, 0.0, 1.0]
+    """
     e1, e2 = orthonormal_frame(u0) if basis is None else basis
     u = u0 + a * e1 + b * e2
     return u / np.linalg.norm(u)
 
 
 def subsample(points: np.ndarray, normals: np.ndarray | None, max_points: int) -> tuple:
-    """Every k-th point (and normal) so at most ``max_points`` remain (deterministic)."""
+    """Every k-th point (and normal), k = N // ``max_points``: fewer than 2·max_points remain (deterministic).
+
+    >>> len(subsample(np.zeros((10, 3)), None, 4)[0]), len(subsample(np.zeros((10, 3)), None, 20)[0])
+    (5, 10)
+    """
     step = max(1, len(points) // max_points)
     return points[::step], None if normals is None else normals[::step]
 

@@ -71,6 +71,21 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
 
     Returns a failed :class:`PrimitiveFit` (never raises) for fewer than 4 points or coplanar points.
 
+    Parameters
+    ----------
+    points : (N, 3) array_like
+    normals : (N, 3) array_like, optional
+        Not needed (ignored).
+    guess : dict, optional
+        A previous result's ``params`` (centre, radius): replaces the first guess.
+    max_points : int
+        The solve uses every k-th point (fewer than 2·max_points); ``rms`` covers all points.
+
+    Returns
+    -------
+    PrimitiveFit
+        ``params`` centre, radius; ``ok=False`` with a ``reason`` on degenerate input (never raises on data).
+
     >>> rng = np.random.default_rng(1)
     >>> d = rng.normal(size=(500, 3)); d /= np.linalg.norm(d, axis=1)[:, None]
     >>> f = fit(np.array([1.0, 2.0, 3.0]) + 4.0 * d)

@@ -37,6 +37,21 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     Returns a failed :class:`PrimitiveFit` (never raises) for too few points, normals that meet no common axis
     (a plane, a cylinder), or no ring torus (r ≥ R).
 
+    Parameters
+    ----------
+    points : (N, 3) array_like
+    normals : (N, 3) array_like, optional
+        For the first guess (estimated from the 10 nearest neighbours when None).
+    guess : dict, optional
+        A previous result's ``params`` (centre, axis, major_radius, minor_radius): replaces the first guess.
+    max_points : int
+        The solve uses every k-th point (fewer than 2·max_points); ``rms`` covers all points.
+
+    Returns
+    -------
+    PrimitiveFit
+        ``params`` centre, axis, major_radius, minor_radius; ``ok=False`` with a ``reason`` on degenerate input (never raises on data).
+
     >>> g = np.random.default_rng(3); u, v = g.uniform(0, 2 * np.pi, (2, 3000))
     >>> p = np.column_stack([(8 + 2 * np.cos(v)) * np.cos(u), (8 + 2 * np.cos(v)) * np.sin(u), 2 * np.sin(v)])
     >>> f = fit(p); f.ok, round(f.params["major_radius"], 9), round(f.params["minor_radius"], 9)
