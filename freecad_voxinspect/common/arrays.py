@@ -34,7 +34,9 @@ def orthonormal_frame(axis: np.ndarray) -> tuple:
     """Two unit vectors (e1, e2) completing ``axis`` to a right-handed orthonormal frame (e1, e2, axis).
 
     The one frame helper of the project (segmentation, kernels, measurement, nominal sampling): e1 is
-    ``axis × x̂`` (``axis × ŷ`` when the axis is within 26° of x̂), normalised; e2 = axis × e1.
+    ``axis × ê`` normalised, ê the coordinate axis least aligned with ``axis`` (the first of equals);
+    e2 = axis × e1. (Measurement seams — the azimuth origin of non-periodic cone and torus coordinates, the
+    symmetry cells — follow e1, so this choice is part of the measured numbers.)
 
     Parameters
     ----------
@@ -53,8 +55,7 @@ def orthonormal_frame(axis: np.ndarray) -> tuple:
     """
     u = np.asarray(axis, dtype=np.float64)
     u = u / np.linalg.norm(u)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(u, helper)
+    e1 = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
     e1 /= np.linalg.norm(e1)
     return e1, np.cross(u, e1)
 
