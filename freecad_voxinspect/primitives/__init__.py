@@ -1,7 +1,11 @@
 """Fitting kernels, one per surface type (see README.md in this folder): plane, cylinder, cone, sphere, torus.
 
 ``fit_primitive(kind, points)`` dispatches to the kernel; every kernel returns a :class:`PrimitiveFit` and never
-raises on data (a failed fit has ``ok=False`` and a ``reason``).
+raises on data (a failed fit has ``ok=False`` and a ``reason``). The numeric cores the segmentation, the matching
+and the measurement share live beside them: ``plane.fit_plane``, ``cylinder.fit_cylinder`` (raising
+``VoxInspectError`` on degenerate input, for the stages' own error handling), ``circle`` (2-D Kåsa, Taubin,
+LM circle), ``sphere.algebraic_sphere``, ``lm`` (the one Levenberg–Marquardt driver) and ``revolution`` (normals,
+axes of surfaces of revolution, normalised coordinates).
 """
 
 from __future__ import annotations
