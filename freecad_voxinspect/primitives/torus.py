@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.segment.circles import kasa
+from freecad_voxinspect.primitives.circle import kasa
 from freecad_voxinspect.common.errors import VoxInspectError
-from freecad_voxinspect.segment.fit import orthonormal_basis
+from freecad_voxinspect.common.arrays import orthonormal_frame
 from freecad_voxinspect.primitives import PrimitiveFit, invalid_input
-from freecad_voxinspect.primitives.revolution import estimate_normals, line_complex_axis, meridian, solve, subsample, tilted
+from freecad_voxinspect.primitives.lm import solve
+from freecad_voxinspect.primitives.revolution import estimate_normals, line_complex_axis, meridian, normalise, tilted
 
 MIN_POINTS = 10
 
@@ -36,6 +37,21 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     Returns a failed :class:`PrimitiveFit` (never raises) for too few points, normals that meet no common axis
     (a plane, a cylinder), or no ring torus (r ≥ R).
 
+    Parameters
+    ----------
+    points : (N, 3) array_like
+    normals : (N, 3) array_like, optional
+        For the first guess (estimated from the 10 nearest neighbours when None).
+    guess : dict, optional
+        A previous result's ``params`` (centre, axis, major_radius, minor_radius): replaces the first guess.
+    max_points : int
+        The solve uses every k-th point (fewer than 2·max_points); ``rms`` covers all points.
+
+    Returns
+    -------
+    PrimitiveFit
+        ``params`` centre, axis, major_radius, minor_radius; ``ok=False`` with a ``reason`` on degenerate input (never raises on data).
+
     >>> g = np.random.default_rng(3); u, v = g.uniform(0, 2 * np.pi, (2, 3000))
     >>> p = np.column_stack([(8 + 2 * np.cos(v)) * np.cos(u), (8 + 2 * np.cos(v)) * np.sin(u), 2 * np.sin(v)])
     >>> f = fit(p); f.ok, round(f.params["major_radius"], 9), round(f.params["minor_radius"], 9)
@@ -46,12 +62,9 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
     bad = invalid_input("torus", points, MIN_POINTS)
     if bad is not None:
         return bad
-    work, wn = subsample(points, normals, max_points)
-    origin = work.mean(axis=0)
-    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", work - origin, work - origin))))
+    q, wn, origin, scale = normalise(points, normals, max_points)
     if scale <= 0:
         return PrimitiveFit.failed("torus", "all points are equal", n)
-    q = (work - origin) / scale
     if guess is not None:
         c0, u0 = (np.asarray(guess["centre"], float) - origin) / scale, np.asarray(guess["axis"], float)
         big, small = guess["major_radius"] / scale, guess["minor_radius"] / scale
@@ -67,7 +80,7 @@ def fit(points: np.ndarray, normals: np.ndarray | None = None, guess: dict | Non
             return PrimitiveFit.failed("torus", f"no meridian circle ({exc})", n)
         big, small = float(circle.center[0]), float(circle.radius)
         c0 = c0 + float(circle.center[1]) * u0
-    e1, e2 = orthonormal_basis(u0)
+    e1, e2 = orthonormal_frame(u0)
 
     def residual(x):
         u = tilted(u0, x[0], x[1], (e1, e2))
