@@ -71,6 +71,29 @@ def test_inspect_writes_results_in_one_transaction(doc, gauge_files):
     assert len(doc.Objects) == n_before and not document.result_groups(doc)
 
 
+
+def test_plan_files_the_cli_reads_are_read_by_the_api_too(doc, gauge_files, tmp_path):
+    """The workbench reads plans through the CLI's loader (plan.load.load_plan): a protocol saved as .txt (CSV)
+    or .xlsm (Excel with macros) is a plan here too, not 'unsupported'."""
+    import shutil
+
+    from freecad_voxinspect.plan.model import Plan
+    from freecad_voxinspect.plan.protocol import write_csv, write_xlsx
+
+    part = api.load_part(doc, gauge_files["step"])
+    want = [(c.id, c.characteristic, c.features) for c in Plan.read(gauge_files["plan"]).characteristics]
+    plan = Plan.read(gauge_files["plan"])
+    write_csv(plan, tmp_path / "p.csv")
+    write_xlsx(plan, tmp_path / "p.xlsx")
+    for src, dst in (("p.csv", "protocol.txt"), ("p.xlsx", "protocol.xlsm"), ("p.csv", "protocol.csv")):
+        shutil.copy(tmp_path / src, tmp_path / dst)
+        got = api.plan_from_file(tmp_path / dst, part)
+        assert [(c.id, c.characteristic, c.features) for c in got.characteristics] == want, dst
+    (tmp_path / "bad.txt").write_text((tmp_path / "p.csv").read_text().replace(gauge_files["top"], "Face99"))
+    with pytest.raises(InputError, match="Face99"):
+        api.plan_from_file(tmp_path / "bad.txt", part)
+
+
 def test_inspect_from_an_imported_scan_object(doc, gauge_files):
     part = api.load_part(doc, gauge_files["step"])
     scan = importer.import_scan(doc, gauge_files["scan"], max_display=1000)

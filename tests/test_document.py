@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
@@ -18,6 +19,8 @@ import Part  # noqa: E402,F401
 
 from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
 from freecad_voxinspect.workbench.app import document, preferences  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
 
 _spec = importlib.util.spec_from_file_location("vx_cases", Path(__file__).parent / "gui" / "cases.py")
 cases = importlib.util.module_from_spec(_spec)
@@ -155,3 +158,116 @@ def test_pure_helpers():
     ch = {"id": "A1", "nominal": 90.0, "lower": -0.002, "upper": 0.002, "value": 90.0012, "verdict": "accept"}
     assert document.annotation_text(ch) == "A1 90.0012 [89.998, 90.002] \u2713"
     assert document.annotation_text(dict(ch, verdict="undecided"), symbol=False).endswith(" ?")
+
+
+# --------------------------------------------------------------------------------------------- legacy documents
+LEGACY = Path(__file__).parent / "data" / "legacy" / "legacy_results_plan.FCStd"  # saved by 99be49b (make_legacy.py)
+
+
+def test_a_document_saved_by_the_old_code_opens_with_its_proxies(tmp_path):
+    """The FCStd names its proxies ``freecad_voxinspect.freecad.document.ResultProxy`` etc. (the code before the
+    shell moved): they must come back as the classes of today, with their results and plan readable."""
+    from freecad_voxinspect.workbench.app import objects, plan_objects
+
+    path = tmp_path / LEGACY.name
+    path.write_bytes(LEGACY.read_bytes())  # never open (and so touch) the committed file itself
+    doc = FreeCAD.openDocument(str(path))
+    try:
+        (group,) = objects.result_groups(doc)
+        assert type(group.Proxy) is objects.ResultGroupProxy and group.ResultName == "cavity 3"
+        results = objects.results_of(group)
+        assert [type(o.Proxy) for o in results] == [objects.ResultProxy] * 2
+        assert [(o.CharacteristicId, o.Verdict) for o in results] == [("T", "reject"), ("F", "accept")]
+        assert results[0].Value == pytest.approx(2.0, abs=0.002) and results[0].LowerLimit == pytest.approx(2.01)
+        assert [c["id"] for c in objects.group_results(group)["characteristics"]] == ["T", "F"]
+        members = plan_objects.plan_group(doc).Group
+        assert [type(o.Proxy) for o in members] == [plan_objects.PlanObjectProxy] * 3
+        plan = plan_objects.read_plan(doc)
+        assert [c.id for c in plan.characteristics] == ["T", "F"] and [d.label for d in plan.datums] == ["A"]
+        assert plan_objects.nominal_object(doc) is group.Nominal
+    finally:
+        FreeCAD.closeDocument(doc.Name)
+    # a fresh process imports the proxies by the old module paths only (nothing of the package loaded before)
+    code = ("import json; from freecad_voxinspect.workbench.app import import_freecad; F=import_freecad(); "
+            f"d=F.openDocument({str(path)!r}); "
+            "print(json.dumps(sorted({f'{type(o.Proxy).__module__}.{type(o.Proxy).__name__}' "
+            "for o in d.Objects if hasattr(o, 'Proxy')})))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [
+        "freecad_voxinspect.workbench.app.objects.ResultGroupProxy",
+        "freecad_voxinspect.workbench.app.objects.ResultProxy",
+        "freecad_voxinspect.workbench.app.plan_objects.PlanObjectProxy"]
+
+
+# --------------------------------------------------------------------------------------------- app / gui split
+def _imports(path: Path) -> set:
+    """Modules a file imports, at module level or inside functions (static: the AST)."""
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found.add(node.module)
+            found.update(f"{node.module}.{a.name}" for a in node.names)
+    return found
+
+
+QT = ("PySide", "PySide2", "PySide6", "FreeCADGui", "shiboken2", "shiboken6", "pivy")
+
+
+def test_app_never_imports_gui_or_qt():
+    app = REPO / "freecad_voxinspect" / "workbench" / "app"
+    offenders = {}
+    for path in sorted(app.glob("*.py")):
+        if path.name == "drawing.py":  # TechDraw export needs the GUI: reworked separately (its own change)
+            continue
+        bad = sorted(m for m in _imports(path)
+                     if m.startswith("freecad_voxinspect.workbench.gui") or m.split(".")[0] in QT)
+        if bad:
+            offenders[path.name] = bad
+    assert offenders == {}
+
+
+def test_no_import_cycle_in_the_workbench():
+    """A cycle through function-level imports counts too (e.g. document ↔ viewproviders, commands ↔ a panel)."""
+    pkg = REPO / "freecad_voxinspect"
+    names = {}
+    for path in list((pkg / "workbench").rglob("*.py")) + list((pkg / "freecad").glob("*.py")):
+        dotted = ".".join(path.relative_to(REPO).with_suffix("").parts)
+        names[dotted[:-9] if dotted.endswith(".__init__") else dotted] = path
+    graph = {n: {m for m in _imports(p) if m in names and m != n} for n, p in names.items()}
+    cycles = []
+
+    def visit(node, stack):
+        for nxt in graph[node]:
+            if nxt in stack:
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in done:
+                visit(nxt, stack + [nxt])
+        done.add(node)
+
+    done: set = set()
+    for start in sorted(graph):
+        if start not in done:
+            visit(start, [start])
+    # a package's __init__ imported by its own modules (``from ...app import transaction``) is not a cycle of work
+    real = [c for c in cycles if not any(b.startswith(a + ".") for a, b in zip(c, c[1:]))]
+    assert real == []
+    assert graph["freecad_voxinspect.workbench.gui.scanplan_panel"].isdisjoint(
+        {"freecad_voxinspect.workbench.gui.commands"})
+
+
+def test_view_hooks_do_nothing_headless():
+    from freecad_voxinspect.workbench.app import viewhooks
+
+    seen = []
+    viewhooks.register("results", lambda *a: seen.append(a) or "decorated")
+    try:
+        assert viewhooks.call("results", 1, 2) is None and seen == []
+    finally:
+        viewhooks._HOOKS.pop("results", None)
+    with pytest.raises(KeyError, match="unknown view hook"):
+        viewhooks.register("nonsense", print)

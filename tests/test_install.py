@@ -97,7 +97,7 @@ def test_package_xml_for_the_addon_manager():
     assert wb.Classname == "VoxInspectWorkbench" and (REPO / wb.Icon).is_file()
     macros = [f for m in meta.Content["macro"] for f in (m.File if isinstance(m.File, list) else [m.File])]
     assert macros and all((REPO / f).is_file() for f in macros)
-    assert "class VoxInspectWorkbench" in (REPO / "freecad_voxinspect" / "freecad" / "workbench.py").read_text()
+    assert "class VoxInspectWorkbench" in (REPO / "freecad_voxinspect" / "workbench" / "gui" / "workbench.py").read_text()
     declared = declared_python_packages()
     assert {d["package"] for d in meta.Depend} == set(declared)  # what this FreeCAD's parser reads
     # the pip names, never the import names (PyPI's `serial` and `ocp` are other projects)

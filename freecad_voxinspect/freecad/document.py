@@ -1,2 +1,2 @@
 """Old path of the result proxies (documents saved before the move); see ``freecad_voxinspect.freecad``."""
-from freecad_voxinspect.workbench.app.document import ResultGroupProxy, ResultProxy  # noqa: F401
+from freecad_voxinspect.workbench.app.objects import ResultGroupProxy, ResultProxy  # noqa: F401

@@ -62,15 +62,16 @@ def cad_face_count(cad_path) -> int:
     return len(load_shape(spec).Faces)
 
 
-def load_plan(cad_path, plan_path=None) -> Plan:
+def load_plan(cad_path, plan_path=None, *, faces: int | None = None) -> Plan:
     """The plan for ``cad_path``: from ``plan_path`` (``.csv``/``.xlsx``/``.json``, checked against the
-    CAD's faces) or, without one, the AP242 PMI of a STEP / the plan group of an FCStd."""
+    CAD's faces) or, without one, the AP242 PMI of a STEP / the plan group of an FCStd. ``faces``: the face
+    count to check against when the part is not (only) a file, e.g. an object of a FreeCAD document."""
     if plan_path is not None:
         pp = Path(plan_path)
         if not pp.is_file():
             raise InputError("no such plan file", path=plan_path)
         suffix = pp.suffix.lower()
-        n = cad_face_count(cad_path)
+        n = cad_face_count(cad_path) if faces is None else int(faces)
         if suffix == ".json":
             plan = Plan.read(pp)
         elif suffix in PROTOCOL_SUFFIXES:

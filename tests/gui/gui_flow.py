@@ -516,8 +516,9 @@ def commands_and_preferences():
     import FreeCADGui as Gui
     from PySide import QtGui
 
+    from freecad_voxinspect.workbench.app import settings as preferences
     from freecad_voxinspect.workbench.gui import commands
-    from freecad_voxinspect.workbench.app import preferences
+    from freecad_voxinspect.workbench.gui.preferences import PreferencesPage
 
     App = __import__("FreeCAD")
     App.setActiveDocument(S["lever_doc"].Name)
@@ -537,14 +538,14 @@ def commands_and_preferences():
             Gui.getMainWindow().grab().save(os.path.join(JOB["artifacts"], f"panel_{name[11:].lower()}.png"))
         Gui.Control.closeDialog()
         QtGui.QApplication.processEvents()
-    page = preferences.PreferencesPage()
+    page = PreferencesPage()
     page.voxels.setText("32x16x8")
     page.instrument.setValue(5.0)
     page._show("reject", (0.8, 0.0, 0.2))
     page.saveSettings()
     stored = preferences.settings()
     color = preferences.verdict_colors()["reject"]
-    page2 = preferences.PreferencesPage()
+    page2 = PreferencesPage()
     OUT["commands_opened"] = opened
     OUT["panel_fits"] = fits
     OUT["preferences_icon"] = not QtGui.QIcon(os.path.join(JOB["repo"], "resources", "icons",

@@ -12,10 +12,9 @@ import os
 from pathlib import Path
 
 import FreeCAD
-import numpy as np
 
 from freecad_voxinspect.common.errors import InputError, VoxInspectError
-from freecad_voxinspect.workbench.app import document, drawing, importer, transaction
+from freecad_voxinspect.workbench.app import drawing, importer, objects, transaction, viewhooks
 from freecad_voxinspect.common.progress import ProgressFn, null_progress, scaled
 
 SOURCE_PROP = "VoxInspectSource"
@@ -50,23 +49,30 @@ def _face_count(nominal_obj) -> int:
     return len(nominal_obj.Shape.Faces)
 
 
-def _plan_from_file(path: Path, nominal_obj):
-    from freecad_voxinspect import plan as planmod
-    from freecad_voxinspect.plan.model import Plan, validate_against_faces
+def plan_from_file(path, nominal_obj):
+    """The plan in a file — protocol (.csv/.txt/.xlsx/.xlsm), plan.json, AP242 STEP or whatever else
+    :func:`freecad_voxinspect.plan.load.load_plan` reads (the CLI's reader) — checked against the faces of
+    ``nominal_obj``. InputError for a missing or unreadable file."""
+    from freecad_voxinspect.plan.load import load_plan
 
+    path = Path(path)
     if not path.exists():
         raise InputError("plan file not found", path=path)
-    suffix = path.suffix.lower()
-    if suffix == ".json":
-        plan = Plan.read(path)
-    elif suffix in (".csv", ".xlsx"):
-        plan = planmod.read_protocol(path, [f"Face{i}" for i in range(1, _face_count(nominal_obj) + 1)])
-    elif suffix in (".step", ".stp"):
-        plan = planmod.read_ap242(path)
-    else:
-        raise InputError(f"unsupported plan file '{path.suffix}' (use protocol .csv/.xlsx, plan.json or an AP242 "
-                         "STEP)", path=path)
-    return validate_against_faces(plan, _face_count(nominal_obj), path=path)
+    try:
+        return load_plan(source_file(nominal_obj) or None, path, faces=_face_count(nominal_obj))
+    except InputError as exc:
+        if "unknown plan format" not in str(exc):
+            raise
+        err = InputError(str(exc).replace("unknown plan format", "unsupported plan file", 1))  # the API's words
+        err.path, err.line, err.field = exc.path, exc.line, exc.field
+        raise err from None
+
+
+def export_protocol(plan, path) -> Path:
+    """Write ``plan`` as a protocol CSV/XLSX (by the suffix of ``path``); returns the path."""
+    from freecad_voxinspect.plan.protocol import write_protocol
+
+    return write_protocol(plan, Path(path))
 
 
 def _document_plan(doc, nominal_obj):
@@ -88,13 +94,13 @@ def resolve_plan(doc, nominal_obj, plan=None):
     if plan is not None and hasattr(plan, "characteristics"):
         return plan
     if plan is not None:
-        return _plan_from_file(Path(plan), nominal_obj)
+        return plan_from_file(Path(plan), nominal_obj)
     found = _document_plan(doc, nominal_obj)
     if found is not None:
         return found
     src = source_file(nominal_obj)
     if src and Path(src).suffix.lower() in (".step", ".stp"):
-        return _plan_from_file(Path(src), nominal_obj)
+        return plan_from_file(Path(src), nominal_obj)
     raise VoxInspectError(f"no inspection plan for {nominal_obj.Label}: the document has no inspection plan group "
                           "and the part was not loaded from an AP242 STEP; give a protocol CSV/XLSX or plan.json")
 
@@ -111,7 +117,7 @@ def _scan_input(scan) -> tuple:
 
 
 def _run(nominal_obj, scan, plan, seed: int, progress: ProgressFn, segment_options: dict | None = None) -> tuple:
-    from freecad_voxinspect.workbench.app.preferences import settings
+    from freecad_voxinspect.workbench.app.settings import settings
     from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
     from freecad_voxinspect.pipeline.inspection import inspect as core_inspect
 
@@ -137,6 +143,21 @@ def _run(nominal_obj, scan, plan, seed: int, progress: ProgressFn, segment_optio
 def run_inspection(nominal_obj, scan, plan, *, seed: int = 0, progress: ProgressFn = null_progress) -> dict:
     """The results dict (inspect format) for a part object, a scan (path or scan object) and a resolved plan."""
     return _run(nominal_obj, scan, plan, seed, progress)[0]
+
+
+def segment_scan(scan, options: dict | None = None, *, seed: int = 0, progress: ProgressFn = null_progress) -> tuple:
+    """``(points, Segmentation)`` of a scan object (or cloud file): the voxel segmentation with ``options``
+    (voxels / l2 / bins; default: the preferences), as the Segment panel previews it."""
+    from freecad_voxinspect.segment.pipeline import segment
+
+    progress(0.0, "reading the cloud")
+    points = importer.scan_points(scan) if hasattr(scan, "TypeId") else _scan_input(scan)[0]
+    if options is None:
+        from freecad_voxinspect.workbench.app.settings import settings
+
+        prefs = settings()
+        options = {"voxels": prefs["voxels"], "l2": prefs["l2"], "bins": prefs["bins"]}
+    return points, segment(points, seed=seed, progress=progress, **options)
 
 
 def deviations(nominal, points, results: dict) -> tuple | None:
@@ -174,32 +195,11 @@ def inspect(doc, nominal_obj, scan_path, plan=None, *, name: str | None = None, 
     dev = deviations(nominal, points, results) if deviation else None
     default = scan_path.Label if hasattr(scan_path, "TypeId") else Path(str(scan_path)).stem
     progress(0.95, "writing the results")
-    objs = document.write_results(doc, nominal_obj, results, name=name or default, deviation=dev)
-    if FreeCAD.GuiUp:
-        from freecad_voxinspect.workbench.gui import results_view
-
-        for group in document.result_groups(doc, nominal_obj):
-            if group.ResultName == (name or default):
-                if dev is not None and len(dev[0]):
-                    progress(0.97, "surface map")
-                    _surface_map(group, nominal, dev, results)
-                results_view.results_mode(group)
+    objs = objects.write_results(doc, nominal_obj, results, name=name or default, deviation=dev)
+    if FreeCAD.GuiUp:  # the surface map and the results mode: the GUI's decorator (headless: nothing)
+        viewhooks.call("inspection", doc, nominal_obj, name or default, nominal, dev, results, progress)
     progress(1.0, "results written")
     return objs
-
-
-def _surface_map(group, nominal, dev: tuple, results: dict) -> None:
-    """The surface comparison map of a fresh inspection (GUI only; a failure leaves the deviation cloud)."""
-    from freecad_voxinspect.workbench.gui import surface_map
-    from freecad_voxinspect.workbench.app.deviation import nice_limit
-
-    try:
-        data = surface_map.compute(nominal, dev[0])
-        finite = data["dev"][np.isfinite(data["dev"])]
-        surface_map.register(group, data, nice_limit(finite if len(finite) else dev[1]),
-                             surface_map.tolerance_band(results.get("characteristics")))
-    except Exception as exc:  # noqa: BLE001 (a display aid: never lose the inspection over it)
-        FreeCAD.Console.PrintWarning(f"VoxInspect: no surface map for {group.Label}: {exc}\n")
 
 
 def _plan_label(doc, nominal_obj, plan) -> str:
@@ -221,7 +221,7 @@ def export_report(doc, path, *, group=None) -> dict:
 
     from freecad_voxinspect.report import CavityOutcome, ReportMeta, summarize, write_report, write_summary_csv
 
-    groups = document.result_groups(doc) if doc is not None else []
+    groups = objects.result_groups(doc) if doc is not None else []
     group = group if group is not None else (groups[-1] if groups else None)
     if group is None:
         raise VoxInspectError("no inspection results in the document to report")

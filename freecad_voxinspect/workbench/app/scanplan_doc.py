@@ -22,7 +22,9 @@ from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.workbench.app import import_freecad, transaction
 from freecad_voxinspect.nominal.faces import Nominal
 from freecad_voxinspect.common.progress import ProgressFn, null_progress, scaled
-from freecad_voxinspect.scanplan import (
+from freecad_voxinspect.scanplan import (  # noqa: F401 (LinkError: what send_plan raises, for the panel)
+    DmeSimulator,
+    LinkError,
     ScanPlan,
     dme_program,
     plan_scan,
@@ -263,6 +265,16 @@ def export_plan(plan: ScanPlan, *, json_path=None, program_path=None, summary_pa
             raise InputError(f"cannot write the summary: {exc.strerror}", path=p) from exc
         out["summary"] = p
     return out
+
+
+def program(plan: ScanPlan):
+    """The plan's I++ DME program (``dme_program``): what :func:`send_plan` sends and :func:`export_plan` writes."""
+    return dme_program(plan)
+
+
+def start_simulator():
+    """A local I++ DME simulator, started (``DmeSimulator``): the machine of a dry run; ``close()`` it after."""
+    return DmeSimulator().start()
 
 
 def send_plan(plan: ScanPlan, url: str, *, start: int = 0, timeout: float = 5.0, program=None,

@@ -113,7 +113,7 @@ class _Callouts:
     def __init__(self, group, view):
         from pivy import coin
 
-        from freecad_voxinspect.workbench.app import document, preferences
+        from freecad_voxinspect.workbench.app import objects, settings
 
         self.group, self.view = group, view
         self.root = coin.SoSeparator()
@@ -123,12 +123,12 @@ class _Callouts:
         annotation = coin.SoAnnotation()
         self.switch.addChild(annotation)
         self.root.addChild(self.switch)
-        colors = preferences.verdict_colors()
+        colors = settings.verdict_colors()
         shape = group.Nominal.Shape
         self.items = []  # (anchor Vector, translation node, leader coords node, (w, h))
-        for obj in document.results_of(group):
+        for obj in objects.results_of(group):
             faces = [s for _, subs in (obj.Features or []) for s in subs] or list(obj.FeatureNames or [])
-            point, _normal = document.face_anchor(shape, faces)
+            point, _normal = objects.face_anchor(shape, faces)
             rgb = colors.get(obj.Verdict, colors["not measured"])
             w, h, raw = render_box(*box_lines(obj), obj.Verdict, rgb)
             sep = coin.SoSeparator()

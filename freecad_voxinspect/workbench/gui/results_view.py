@@ -131,3 +131,40 @@ def results_mode(group) -> dict:
         FreeCADGui.Selection.clearSelection()
     _set_visible([obj for obj in group.Document.Objects if is_cluster(obj)], False)
     return show_layers(group, **{k.replace(" ", "_"): v for k, v in RESULTS_MODE.items()})
+
+
+def _surface_map(group, nominal, dev: tuple, results: dict) -> None:
+    """The surface comparison map of a fresh inspection (GUI only; a failure leaves the deviation cloud)."""
+    import FreeCAD
+    import numpy as np
+
+    from freecad_voxinspect.workbench.app.deviation import nice_limit
+    from freecad_voxinspect.workbench.gui import surface_map
+
+    try:
+        data = surface_map.compute(nominal, dev[0])
+        finite = data["dev"][np.isfinite(data["dev"])]
+        surface_map.register(group, data, nice_limit(finite if len(finite) else dev[1]),
+                             surface_map.tolerance_band(results.get("characteristics")))
+    except Exception as exc:  # noqa: BLE001 (a display aid: never lose the inspection over it)
+        FreeCAD.Console.PrintWarning(f"VoxInspect: no surface map for {group.Label}: {exc}\n")
+
+
+def show_inspection(doc, nominal_obj, name: str, nominal, dev, results: dict, progress) -> None:
+    """After ``api.inspect`` wrote the group ``name``: its surface map (when there is a deviation) and the results
+    mode (the ``"inspection"`` view hook, see :mod:`freecad_voxinspect.workbench.app.viewhooks`)."""
+    from freecad_voxinspect.workbench.app import objects
+
+    for group in objects.result_groups(doc, nominal_obj):
+        if group.ResultName == name:
+            if dev is not None and len(dev[0]):
+                progress(0.97, "surface map")
+                _surface_map(group, nominal, dev, results)
+            results_mode(group)
+
+
+def register_hooks() -> None:
+    """Install :func:`show_inspection` as the app's ``"inspection"`` view hook (the workbench does this at start-up)."""
+    from freecad_voxinspect.workbench.app import viewhooks
+
+    viewhooks.register("inspection", show_inspection)

@@ -6,8 +6,8 @@ adds the virtual scanner's cloud with its coverage; Export writes JSON / I++ DME
 machine (or a local simulator for a dry run) with progress, Stop and resume from the last completed command.
 
 All document work goes through :mod:`freecad_voxinspect.workbench.app.scanplan_doc` (scripts and tests call the same
-functions); the panel only holds the current plan and the link state. ``commands.py`` adds ``Command`` to the
-toolbar because this module defines ``COMMAND_NAME``.
+functions); the panel only holds the current plan and the link state. ``commands.ScanPlan`` opens it (and leaves
+it off the toolbar when this module cannot be imported).
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from freecad_voxinspect.common.progress import Cancelled
 open3d_guard.install()  # before anything imports open3d in this (GUI) process
 open3d_guard.repair_module_names()  # what PySide2 did to typing/abc (isinstance(x, Sized) on Python 3.13)
 
-COMMAND_NAME = "VoxInspect_ScanPlan"
 SIMULATOR = "simulator"
 COLUMNS = ("rank", "pose", "stability", "visibility", "handling", "score")
 THUMB = (72, 54)
@@ -444,9 +443,7 @@ class ScanPlanPanel:
     # ------------------------------------------------------------------------------------------- machine
     def _program(self):
         if self.program is None:
-            from freecad_voxinspect.scanplan import dme_program
-
-            self.program = dme_program(self.plan)
+            self.program = scanplan_doc.program(self.plan)
         return self.program
 
     @property
@@ -467,14 +464,14 @@ class ScanPlanPanel:
     def send(self):
         """Send the I++ DME program from the 'Start at tag' command; after an error or Stop the field holds the
         resume point (start of the interrupted pass) and the next Send resumes there."""
-        from freecad_voxinspect.scanplan import DmeSimulator, LinkError
+        LinkError = scanplan_doc.LinkError  # noqa: N806 (the link's error class)
 
         if self.plan is None:
             return None
         program = self._program()
         if self.dry_run:
             if self.simulator is None:
-                self.simulator = DmeSimulator().start()
+                self.simulator = scanplan_doc.start_simulator()
             url = self.simulator.url
         else:
             url = self.url.text().strip()
@@ -531,19 +528,3 @@ class ScanPlanPanel:
     def getStandardButtons(self):  # noqa: N802 (FreeCAD's name)
         return panels.enum_int(QtGui.QDialogButtonBox.Close)
 
-
-class Command:
-    """Toolbar/menu command: open the scan-planning panel on the selected part."""
-
-    def GetResources(self):  # noqa: N802 (FreeCAD's names)
-        return {"Pixmap": icon("VoxInspect_ScanPlan"), "MenuText": "Scan plan…",
-                "ToolTip": "Plan the laser scan: stable orientations, passes, multi-cavity table layout, "
-                           "predicted coverage, I++ DME program and machine link"}
-
-    def IsActive(self):  # noqa: N802
-        return FreeCAD.ActiveDocument is not None
-
-    def Activated(self):  # noqa: N802
-        from freecad_voxinspect.workbench.gui import commands
-
-        return commands._show(ScanPlanPanel())

@@ -1,11 +1,14 @@
 """View providers of the VoxInspect result objects (GUI only): verdict icons, double-click to select and zoom
-to the toleranced faces, annotation styling. Proxies carry no state, so documents reopen without them."""
+to the toleranced faces, annotation and face styling. Proxies carry no state, so documents reopen without them.
+
+:func:`decorate_results` is the ``"results"`` view hook of ``objects.write_results`` (registered by
+:func:`register_hooks`, see :mod:`freecad_voxinspect.workbench.app.viewhooks`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from freecad_voxinspect.workbench.app import Stateless
+from freecad_voxinspect.workbench.app import Stateless, objects, settings, viewhooks
 
 ICONS = Path(__file__).resolve().parents[2] / "resources" / "icons"
 
@@ -87,26 +90,22 @@ class ViewProviderResultGroup(Stateless):
         return icon("ResultGroup")
 
     def doubleClicked(self, vobj):  # noqa: N802
-        from freecad_voxinspect.workbench.app import document
-
-        document.apply_face_colors(vobj.Object)
+        objects.apply_face_colors(vobj.Object)
         return True
 
 
 def attach_view_providers(doc) -> int:
     """Give result objects of a document opened in the GUI (e.g. written headless) their view providers, annotation
     colours and — where the part still shows its default colour — the face colours; returns objects touched."""
-    from freecad_voxinspect.workbench.app import document, preferences
-
-    colors = preferences.verdict_colors()
+    colors = settings.verdict_colors()
     count = 0
-    for group in document.result_groups(doc):
+    for group in objects.result_groups(doc):
         if group.ViewObject is not None and not isinstance(group.ViewObject.Proxy, ViewProviderResultGroup):
             ViewProviderResultGroup(group.ViewObject)
         nominal = group.Nominal
         if nominal is not None and nominal.ViewObject is not None and len(set(nominal.ViewObject.DiffuseColor)) <= 1:
-            document.apply_face_colors(group)
-        for obj in document.results_of(group):
+            objects.apply_face_colors(group)
+        for obj in objects.results_of(group):
             if obj.ViewObject is not None and not isinstance(obj.ViewObject.Proxy, ViewProviderResult):
                 ViewProviderResult(obj.ViewObject)
             note = getattr(obj, "Annotation", None)
@@ -114,3 +113,23 @@ def attach_view_providers(doc) -> int:
                 style_annotation(note.ViewObject, colors.get(obj.Verdict, colors["not measured"]))
             count += 1
     return count
+
+
+def decorate_results(group, objs: list, notes, nominal_obj, fcolors: list, colors: dict) -> None:
+    """Colour faces and annotations, attach the view providers (the ``"results"`` hook of ``write_results``)."""
+    vo = nominal_obj.ViewObject
+    if vo is not None:
+        vo.DiffuseColor = fcolors
+    if group.ViewObject is not None:
+        ViewProviderResultGroup(group.ViewObject)
+    for obj in objs:
+        if obj.ViewObject is not None:
+            ViewProviderResult(obj.ViewObject)
+        note = obj.Annotation
+        if note is not None and note.ViewObject is not None:
+            style_annotation(note.ViewObject, colors[obj.Verdict])
+
+
+def register_hooks() -> None:
+    """Install this module's decorators as the app's view hooks (the workbench does this at start-up)."""
+    viewhooks.register("results", decorate_results)

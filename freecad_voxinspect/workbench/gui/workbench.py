@@ -57,10 +57,12 @@ _observer = None
 
 
 def register_gui_hooks() -> None:
-    """Icon path, preferences page and the restore observer (called once from InitGui.py)."""
+    """View hooks, icon path, preferences page and the restore observer (called once from InitGui.py)."""
     global _observer
-    from freecad_voxinspect.workbench.app import preferences
+    from freecad_voxinspect.workbench.gui import preferences, results_view, viewproviders
 
+    viewproviders.register_hooks()  # what write_results / api.inspect add in the GUI (app/viewhooks.py)
+    results_view.register_hooks()
     Gui.addIconPath(str(ICONS))
     Gui.addPreferencePage(preferences.PreferencesPage, "VoxInspect")
     if _observer is None:

@@ -133,11 +133,11 @@ def active_document(create: bool = False):
 
 def part_objects(doc) -> list:
     """Solid part objects of a document (candidates to inspect)."""
-    from freecad_voxinspect.workbench.app import document
+    from freecad_voxinspect.workbench.app import objects
 
     out = []
     for obj in (doc.Objects if doc else []):
-        if document.is_result(obj) or document.is_result_group(obj) or not obj.isDerivedFrom("Part::Feature"):
+        if objects.is_result(obj) or objects.is_result_group(obj) or not obj.isDerivedFrom("Part::Feature"):
             continue
         try:
             if obj.Shape.Solids:
@@ -243,3 +243,23 @@ def enum_int(value) -> int:
 def close_panel() -> None:
     """Close the task dialog."""
     Gui.Control.closeDialog()
+
+
+def load_part_dialog() -> None:
+    """Ask for a CAD file and load it (``api.load_part``) into the active (or a new) document; the Load part
+    command."""
+    from freecad_voxinspect.workbench.app import api
+
+    path, _ = QtGui.QFileDialog.getOpenFileName(Gui.getMainWindow(), "Part", "",
+                                                "CAD (*.step *.stp *.FCStd *.brep *.iges *.igs)")
+    if path:
+        try:
+            api.load_part(active_document(create=True), path)
+            Gui.SendMsgToActiveView("ViewFit")
+        except Exception as exc:  # noqa: BLE001 (shown to the user)
+            show_error("Load part", exc)
+
+
+def show_preferences() -> None:
+    """Open Edit → Preferences on the VoxInspect page; the Preferences command."""
+    Gui.showPreferences("VoxInspect")

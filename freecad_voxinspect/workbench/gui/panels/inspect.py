@@ -15,7 +15,7 @@ import math
 
 from PySide import QtCore, QtGui
 
-from freecad_voxinspect.workbench.app import document, preferences
+from freecad_voxinspect.workbench.app import labels, objects, settings
 from freecad_voxinspect.workbench.gui import panels, results_view, viewproviders
 
 FIXED = ("id", "verdict", "value", "deviation", "characteristic", "nominal", "lower limit", "upper limit", "U")
@@ -47,7 +47,7 @@ def method_columns(objs: list) -> list:
     """Union of the numeric method values of result objects, in first-seen order."""
     cols = []
     for obj in objs:
-        for key in document.flatten_methods(json.loads(obj.Methods or "{}")):
+        for key in labels.flatten_methods(json.loads(obj.Methods or "{}")):
             if key not in cols:
                 cols.append(key)
     return cols
@@ -89,15 +89,15 @@ class ResultsTable(QtGui.QTableWidget):
     def show_group(self, group) -> None:
         self.setSortingEnabled(False)
         self.doc = group.Document
-        objs = document.results_of(group)
+        objs = objects.results_of(group)
         methods = method_columns(objs)
         headers = list(FIXED) + methods
         self.setColumnCount(len(headers))
         self.setHorizontalHeaderLabels(headers)
         self.setRowCount(len(objs))
-        colors = preferences.verdict_colors()
+        colors = settings.verdict_colors()
         for r, obj in enumerate(objs):
-            flat = document.flatten_methods(json.loads(obj.Methods or "{}"))
+            flat = labels.flatten_methods(json.loads(obj.Methods or "{}"))
             unit = unit_of(obj.Characteristic)
             dev = deviation(obj)
             cells = [QtGui.QTableWidgetItem(obj.CharacteristicId), QtGui.QTableWidgetItem(obj.Verdict),
@@ -268,12 +268,12 @@ class InspectPanel:
 
     def _result_group_names(self) -> tuple:
         try:
-            return tuple(g.Name for g in document.result_groups(self.doc))
+            return tuple(g.Name for g in objects.result_groups(self.doc))
         except Exception:  # noqa: BLE001 (the document was closed under the panel)
             return ()
 
     def _fill_groups(self, current=None) -> None:
-        groups = document.result_groups(self.doc)
+        groups = objects.result_groups(self.doc)
         self._group_names = tuple(g.Name for g in groups)
         self.groups.blockSignals(True)
         panels.fill_combo(self.groups, groups, current or (groups[-1] if groups else None))
@@ -292,8 +292,8 @@ class InspectPanel:
         group = panels.combo_object(self.groups, self.doc)
         if group is not None:
             self.table.show_group(group)
-            document.apply_face_colors(group)
-            self.summary.setText(", ".join(f"{group.Summary.get(v, '0')} {v}" for v in document.VERDICTS))
+            objects.apply_face_colors(group)
+            self.summary.setText(", ".join(f"{group.Summary.get(v, '0')} {v}" for v in labels.VERDICTS))
             self._sync_layer_boxes(group)
         else:
             self.table.clear_results()

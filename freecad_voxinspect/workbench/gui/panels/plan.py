@@ -15,6 +15,9 @@ from freecad_voxinspect.workbench.gui import panels
 from freecad_voxinspect.plan.model import CHARACTERISTICS, Characteristic, Plan, is_geometric
 
 PROTOCOL_FILTERS = "Protocol (*.csv *.xlsx);;CSV (*.csv);;Excel (*.xlsx)"
+#: what Import… offers: every protocol the CLI reads, plan.json, and any other file (api.plan_from_file decides)
+IMPORT_FILTERS = ("Plan (*.csv *.txt *.xlsx *.xlsm *.json);;Protocol CSV (*.csv *.txt);;Excel (*.xlsx *.xlsm);;"
+                  "plan.json (*.json);;All files (*)")
 STEP_FILTERS = "STEP AP242 (*.step *.stp)"
 COLUMNS = ("id", "characteristic", "features", "nominal", "lower", "upper", "datums")
 
@@ -36,17 +39,18 @@ def write_document_plan(doc, part, plan) -> None:
 
 
 def import_plan_file(path, part):
-    """A plan from a protocol CSV/XLSX, plan.json or AP242 STEP, checked against the part's faces."""
+    """A plan from a file (protocol CSV/TXT/XLSX/XLSM, plan.json, AP242 STEP, … as the CLI reads them), checked
+    against the part's faces."""
     from freecad_voxinspect.workbench.app import api
 
-    return api._plan_from_file(Path(path), part)
+    return api.plan_from_file(Path(path), part)
 
 
 def export_protocol(plan, path) -> None:
     """Write the plan as a protocol CSV/XLSX (by suffix)."""
-    from freecad_voxinspect import plan as planmod
+    from freecad_voxinspect.workbench.app import api
 
-    planmod.write_protocol(plan, Path(path))
+    api.export_protocol(plan, Path(path))
 
 
 # ------------------------------------------------------------------------------------------ geometry
@@ -419,7 +423,7 @@ class PlanPanel:
         return self.import_file(src) if src else 0
 
     def import_protocol(self) -> int:
-        path, _ = QtGui.QFileDialog.getOpenFileName(self.form, "Protocol", "", PROTOCOL_FILTERS)
+        path, _ = QtGui.QFileDialog.getOpenFileName(self.form, "Protocol", "", IMPORT_FILTERS)
         return self.import_file(path) if path else 0
 
     def export(self, path: str | None = None) -> None:
