@@ -161,16 +161,17 @@ def test_pure_helpers():
 
 
 # --------------------------------------------------------------------------------------------- legacy documents
-LEGACY = Path(__file__).parent / "data" / "legacy" / "legacy_results_plan.FCStd"  # saved by 99be49b (make_legacy.py)
+LEGACY = Path(__file__).parent / "data" / "legacy"  # saved by 99be49b: make_legacy.py, then save_gui.py in its GUI
 
 
-def test_a_document_saved_by_the_old_code_opens_with_its_proxies(tmp_path):
+@pytest.mark.parametrize("name", ["legacy_results_plan.FCStd", "legacy_results_plan_gui.FCStd"])
+def test_a_document_saved_by_the_old_code_opens_with_its_proxies(tmp_path, name):
     """The FCStd names its proxies ``freecad_voxinspect.freecad.document.ResultProxy`` etc. (the code before the
     shell moved): they must come back as the classes of today, with their results and plan readable."""
     from freecad_voxinspect.workbench.app import objects, plan_objects
 
-    path = tmp_path / LEGACY.name
-    path.write_bytes(LEGACY.read_bytes())  # never open (and so touch) the committed file itself
+    path = tmp_path / name
+    path.write_bytes((LEGACY / name).read_bytes())  # never open (and so touch) the committed file itself
     doc = FreeCAD.openDocument(str(path))
     try:
         (group,) = objects.result_groups(doc)

@@ -245,6 +245,33 @@ def headless_document():
     App.closeDocument(doc.Name)
 
 
+
+@step
+def legacy_document():
+    """Documents saved by the code before the shell moved (99be49b) open with their proxies restored by the old
+    module paths: one saved headless (gets its view providers and colours on opening), one saved in the GUI (its
+    view providers named ``freecad_voxinspect.freecad.viewproviders.*`` in GuiDocument.xml)."""
+    import FreeCAD as App
+    from PySide import QtGui
+
+    from freecad_voxinspect.workbench.app import objects, plan_objects
+
+    name = lambda p: f"{type(p).__module__}.{type(p).__name__}"  # noqa: E731
+    OUT["legacy"] = {}
+    for key in ("legacy_fcstd", "legacy_gui_fcstd"):
+        doc = App.openDocument(JOB[key])
+        (group,) = objects.result_groups(doc)
+        mine = [group] + objects.results_of(group)
+        restored = sorted({name(o.ViewObject.Proxy) for o in mine})  # before the observer's timer runs
+        QtGui.QApplication.processEvents()
+        OUT["legacy"][key] = {"proxies": sorted({name(o.Proxy) for o in doc.Objects if hasattr(o, "Proxy")}),
+                              "view_proxies_restored": restored,
+                              "view_proxies": sorted({name(o.ViewObject.Proxy) for o in mine}),
+                              "verdicts": [o.Verdict for o in objects.results_of(group)],
+                              "plan": [c.id for c in plan_objects.read_plan(doc).characteristics],
+                              "colored": len(set(map(tuple, group.Nominal.ViewObject.DiffuseColor))) > 1}
+        App.closeDocument(doc.Name)
+
 @step
 def import_scan():
     import FreeCAD as App
@@ -584,4 +611,4 @@ def cancel():
 
 
 run([workbench, synthetic_results, results_panel, screenshot, drawing, undo, headless_document,
-     import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel])
+     legacy_document, import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel])

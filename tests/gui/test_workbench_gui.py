@@ -54,8 +54,13 @@ def gui(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gui")
     _headless_fcstd(tmp / "headless.FCStd")
     lever = _lever_inputs(tmp)
+    legacy = {}  # copies: opening never touches the committed files
+    for key, name in (("legacy_fcstd", "legacy_results_plan.FCStd"),
+                      ("legacy_gui_fcstd", "legacy_results_plan_gui.FCStd")):
+        legacy[key] = str(tmp / name)
+        (tmp / name).write_bytes((REPO / "tests" / "data" / "legacy" / name).read_bytes())
     out = run_flow("gui_flow.py", tmp, ARTIFACTS, 180, repo=str(REPO), headless_fcstd=str(tmp / "headless.FCStd"),
-                   max_display=lever["n_points"] // 3, **lever)
+                   max_display=lever["n_points"] // 3, **lever, **legacy)
     for pdf in ARTIFACTS.glob("*.pdf"):
         subprocess.run(["pdftoppm", "-png", "-r", "60", "-singlefile", str(pdf), str(pdf.with_suffix(""))],
                        check=True, capture_output=True)
@@ -180,6 +185,21 @@ def test_results_written_headless_get_colours_in_the_gui(gui):
     h = gui["headless"]
     assert h["colors_match"] and h["n_colors"] == len(cases.pin_plate().Faces)
     assert set(h["proxies"]) == {"ViewProviderResult"} and h["group_proxy"] == "ViewProviderResultGroup"
+
+
+
+def test_documents_saved_by_the_old_code_open_in_the_gui(gui):
+    _no_error(gui, "legacy_document")
+    vps = ["freecad_voxinspect.workbench.gui.viewproviders.ViewProviderResult",
+           "freecad_voxinspect.workbench.gui.viewproviders.ViewProviderResultGroup"]
+    for key, h in gui["legacy"].items():
+        assert h["proxies"] == ["freecad_voxinspect.workbench.app.objects.ResultGroupProxy",
+                                "freecad_voxinspect.workbench.app.objects.ResultProxy",
+                                "freecad_voxinspect.workbench.app.plan_objects.PlanObjectProxy"], key
+        assert h["view_proxies"] == vps and h["colored"], key
+        assert h["verdicts"] == ["reject", "accept"] and h["plan"] == ["T", "F"], key
+    # saved in the GUI: the view providers come back from the file itself (the old module path's shim)
+    assert gui["legacy"]["legacy_gui_fcstd"]["view_proxies_restored"] == vps
 
 
 def test_scan_import_units_and_decimation(gui):

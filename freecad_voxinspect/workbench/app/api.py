@@ -2,8 +2,15 @@
 
 ``inspect(doc, nominal_obj, scan_path, plan=None)`` runs the whole chain on a part of the document and writes the
 results back (one transaction); ``export_drawing(doc, pdf_path, svg_path=None)`` writes the annotated drawing
-(needs the GUI). The plan is resolved as: a protocol CSV/XLSX or plan.json path → that file; ``None`` → the
-document's inspection plan group, else the PMI of the STEP the part was loaded from (``load_part`` records it).
+(needs the GUI). The plan is resolved as: a file path (protocol CSV/TXT/XLSX/XLSM, plan.json, AP242 STEP, …) →
+that file, read by the CLI's loader (:func:`freecad_voxinspect.plan.load.load_plan`, see :func:`plan_from_file`);
+``None`` → the document's inspection plan group, else the PMI of the STEP the part was loaded from (``load_part``
+records it).
+
+The task panels call only the public functions here and those of the other app modules (``objects``,
+``plan_objects``, ``scanplan_doc``, ``segmentation_doc``, ``importer``); what the GUI adds after a write (view
+providers, the surface map, the results mode) comes back through :mod:`~freecad_voxinspect.workbench.app.viewhooks`,
+so this module never imports the gui.
 """
 
 from __future__ import annotations

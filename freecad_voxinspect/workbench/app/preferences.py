@@ -1,5 +1,6 @@
-"""Old name of :mod:`freecad_voxinspect.workbench.app.settings` (the settings, headless), kept so scripts and macros
-that import ``preferences`` keep working; the preferences page is :mod:`freecad_voxinspect.workbench.gui.preferences`."""
+"""Old name of :mod:`freecad_voxinspect.workbench.app.settings` (the settings, headless), kept so scripts and
+macros that import ``preferences`` keep working; the preferences page is
+:mod:`freecad_voxinspect.workbench.gui.preferences`."""
 
 from freecad_voxinspect.workbench.app.settings import (  # noqa: F401
     DEFAULT_COLORS,

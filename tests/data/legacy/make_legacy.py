@@ -1,5 +1,9 @@
 """Run with the OLD code (commit 99be49b, PYTHONPATH=/tmp/old-vox): a small headless inspection of the gauge
-block (virtual scan, plan.json written into the document as an inspection plan) saved as an FCStd."""
+block (virtual scan, plan.json written into the document as an inspection plan) saved as an FCStd::
+
+    git -C /work/main worktree add /tmp/old-vox 99be49b
+    cd /tmp/old-vox && PYTHONPATH=/tmp/old-vox python make_legacy.py legacy_results_plan.FCStd
+"""
 import json, sys, tempfile
 from pathlib import Path
 from freecad_voxinspect.freecad import import_freecad

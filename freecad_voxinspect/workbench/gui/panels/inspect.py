@@ -202,7 +202,8 @@ class InspectPanel:
         self.plan.addItems([PLAN_AUTO, PLAN_FILE])
         fl.addRow("Plan", self.plan)
         self.plan_path = QtGui.QLineEdit()
-        fl.addRow("Plan file", self._with_browse(self.plan_path, "Plan", "Plans (*.csv *.xlsx *.json *.step *.stp)"))
+        fl.addRow("Plan file", self._with_browse(self.plan_path, "Plan", "Plans (*.csv *.txt *.xlsx *.xlsm *.json "
+                                                 "*.step *.stp);;All files (*)"))
         self.cavity = QtGui.QLineEdit()
         self.cavity.setMinimumWidth(40)
         self.cavity.setPlaceholderText("from the scan's name")
