@@ -163,6 +163,21 @@ def test_send_to_the_simulator_resumes_after_an_error(planned):
         assert sim.executed[-1] == "EndSession()" and sim.connections == 2
 
 
+
+def test_the_panel_s_program_and_dry_run_machine_come_from_scanplan_doc(planned):
+    """The scan-plan panel calls only the app: the program it shows and sends, and the simulator of a dry run."""
+    plan = planned["plan"]
+    program = scanplan_doc.program(plan)
+    assert list(program.commands) == list(dme_program(plan).commands) and program.commands
+    sim = scanplan_doc.start_simulator()
+    try:
+        result = scanplan_doc.send_plan(plan, sim.url, program=program, timeout=2.0)
+        assert result.completed == result.total == len(program.commands)
+        assert sim.executed == list(program.commands)
+    finally:
+        sim.close()
+    assert scanplan_doc.LinkError is LinkError
+
 def _image(png: bytes) -> np.ndarray:
     import matplotlib.image
 
