@@ -94,6 +94,26 @@ def test_plan_files_the_cli_reads_are_read_by_the_api_too(doc, gauge_files, tmp_
         api.plan_from_file(tmp_path / "bad.txt", part)
 
 
+
+def test_segment_scan_and_write_segmentation_headless(doc, gauge_files):
+    """What the Segment panel does, without the GUI: api.segment_scan, then segmentation_doc's one-transaction
+    write with the settings kept on the group."""
+    from freecad_voxinspect.workbench.app import segmentation_doc
+
+    scan = importer.import_scan(doc, gauge_files["scan"], max_display=1000)
+    settings = {"voxels": "auto", "l2": 0.01, "bins": 20}
+    points, seg = api.segment_scan(scan, settings)
+    assert len(points) == gauge_files["n"] and seg.clusters
+    assert {c.type for c in seg.clusters} <= {"plane", "cylinder"} and any(c.type == "plane" for c in seg.clusters)
+    group = segmentation_doc.write_segmentation(doc, scan, points, seg, settings=settings)
+    clusters = list(group.Group)
+    assert len(clusters) == len(seg.clusters) and all(o.TypeId == "Points::Feature" for o in clusters)
+    assert [o.ClusterId for o in clusters] == [c.id for c in seg.clusters]
+    assert group.SegmentedScan == scan and (group.SegmentVoxels, group.SegmentBins) == ("auto", 20)
+    name = group.Name
+    doc.undo()  # one Undo removes the segmentation, the scan stays
+    assert doc.getObject(name) is None and doc.getObject(scan.Name) is not None
+
 def test_inspect_from_an_imported_scan_object(doc, gauge_files):
     part = api.load_part(doc, gauge_files["step"])
     scan = importer.import_scan(doc, gauge_files["scan"], max_display=1000)
