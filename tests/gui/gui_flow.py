@@ -245,6 +245,33 @@ def headless_document():
     App.closeDocument(doc.Name)
 
 
+
+@step
+def legacy_document():
+    """Documents saved by the code before the shell moved (99be49b) open with their proxies restored by the old
+    module paths: one saved headless (gets its view providers and colours on opening), one saved in the GUI (its
+    view providers named ``freecad_voxinspect.freecad.viewproviders.*`` in GuiDocument.xml)."""
+    import FreeCAD as App
+    from PySide import QtGui
+
+    from freecad_voxinspect.workbench.app import objects, plan_objects
+
+    name = lambda p: f"{type(p).__module__}.{type(p).__name__}"  # noqa: E731
+    OUT["legacy"] = {}
+    for key in ("legacy_fcstd", "legacy_gui_fcstd"):
+        doc = App.openDocument(JOB[key])
+        (group,) = objects.result_groups(doc)
+        mine = [group] + objects.results_of(group)
+        restored = sorted({name(o.ViewObject.Proxy) for o in mine})  # before the observer's timer runs
+        QtGui.QApplication.processEvents()
+        OUT["legacy"][key] = {"proxies": sorted({name(o.Proxy) for o in doc.Objects if hasattr(o, "Proxy")}),
+                              "view_proxies_restored": restored,
+                              "view_proxies": sorted({name(o.ViewObject.Proxy) for o in mine}),
+                              "verdicts": [o.Verdict for o in objects.results_of(group)],
+                              "plan": [c.id for c in plan_objects.read_plan(doc).characteristics],
+                              "colored": len(set(map(tuple, group.Nominal.ViewObject.DiffuseColor))) > 1}
+        App.closeDocument(doc.Name)
+
 @step
 def import_scan():
     import FreeCAD as App
@@ -516,8 +543,9 @@ def commands_and_preferences():
     import FreeCADGui as Gui
     from PySide import QtGui
 
+    from freecad_voxinspect.workbench.app import settings as preferences
     from freecad_voxinspect.workbench.gui import commands
-    from freecad_voxinspect.workbench.app import preferences
+    from freecad_voxinspect.workbench.gui.preferences import PreferencesPage
 
     App = __import__("FreeCAD")
     App.setActiveDocument(S["lever_doc"].Name)
@@ -537,14 +565,14 @@ def commands_and_preferences():
             Gui.getMainWindow().grab().save(os.path.join(JOB["artifacts"], f"panel_{name[11:].lower()}.png"))
         Gui.Control.closeDialog()
         QtGui.QApplication.processEvents()
-    page = preferences.PreferencesPage()
+    page = PreferencesPage()
     page.voxels.setText("32x16x8")
     page.instrument.setValue(5.0)
     page._show("reject", (0.8, 0.0, 0.2))
     page.saveSettings()
     stored = preferences.settings()
     color = preferences.verdict_colors()["reject"]
-    page2 = preferences.PreferencesPage()
+    page2 = PreferencesPage()
     OUT["commands_opened"] = opened
     OUT["panel_fits"] = fits
     OUT["preferences_icon"] = not QtGui.QIcon(os.path.join(JOB["repo"], "resources", "icons",
@@ -583,4 +611,4 @@ def cancel():
 
 
 run([workbench, synthetic_results, results_panel, screenshot, drawing, undo, headless_document,
-     import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel])
+     legacy_document, import_scan, lever_inspection, segment_panel, plan_panel, commands_and_preferences, cancel])
