@@ -1,5 +1,14 @@
-"""The annotated TechDraw page of one result group: front, top, right and isometric views of the part, a balloon
-per characteristic at its face ("D1 4.071 [3.97, 4.03] ✗") coloured by verdict, and a results table.
+"""The annotated TechDraw page of one result group, as a designer hands it on.
+
+A3 landscape, VoxInspect's own template (ISO 5457 frame, a title block whose fields have known widths: part,
+cavity, plan, date, scale, sheet, verdict counts), third-angle projection: top view above the front view, right
+view beside it, an isometric view in the free corner. One standard scale (ISO 5455: 1:1, 1:2, 2:1, 1:5, 5:1, …)
+for the three orthographic views, the largest at which they fit the view area with room for the balloons; the
+isometric view gets its own. A balloon per characteristic, on the view that shows its feature best, with its
+id, actual value, deviation and nominal + tolerance, coloured by verdict and placed so that it overlaps no view,
+caption or other balloon (greedy search around the view). A results table — a ``TechDraw::DrawViewSpreadsheet`` of
+a ``Spreadsheet::Sheet``, the table TechDraw builds headless on 0.20 and 1.x — with a row per characteristic and
+its verdict cell coloured. Face names appear only in the table's "Feature" column, as a secondary reference.
 
 The page is built with App-side TechDraw objects (possible headless); colours of balloons are view properties
 and exporting to PDF/SVG needs TechDrawGui, so :func:`export_page` requires the GUI. Face positions on a view
@@ -9,6 +18,7 @@ compares with the edges TechDraw drew).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -16,22 +26,42 @@ from pathlib import Path
 import FreeCAD
 
 from freecad_voxinspect.common.errors import VoxInspectError
+from freecad_voxinspect.plan.model import is_geometric, is_face_name, normalise_characteristic
 from freecad_voxinspect.workbench.app import document, preferences, transaction
 
-#: the A3 landscape title-block template, by its name in FreeCAD 1.x, then 0.20/0.21 (the first one present wins)
+#: VoxInspect's template (fields sized for the texts written into them); FreeCAD's A3 landscape as a fallback
+OWN_TEMPLATE = Path(__file__).resolve().parents[3] / "resources" / "templates" / "VoxInspect_A3_Landscape.svg"
+#: FreeCAD's A3 landscape title-block template, by its name in FreeCAD 1.x, then 0.20/0.21 (first present wins)
 TEMPLATES = ("A3_Landscape_TD.svg", "A3_LandscapeTD.svg")
 PAGE_W, PAGE_H = 420.0, 297.0
-#: name, view direction, x direction, cell centre on the page (mm, TechDraw y up)
+#: page rectangles (x0, y0, x1, y1) in mm, TechDraw's page frame (origin bottom left, y up)
+FRAME = (20.0, 10.0, 410.0, 287.0)
+TITLE_BLOCK = (230.0, 10.0, 410.0, 46.0)
+VIEW_AREA = (22.0, 48.0, 258.0, 285.0)
+TABLE_AREA = (262.0, 48.0, 408.0, 285.0)
+NOTES_AREA = (22.0, 12.0, 228.0, 46.0)
+#: editable text of the own template → (field width mm, font height mm), as drawn in the template
+TITLE_FIELDS = {"PartName": (116.0, 5.0), "Cavity": (56.0, 5.0), "Plan": (176.0, 3.5), "CreationDate": (29.0, 3.2),
+                "FC-Scale": (21.0, 3.2), "SheetNumber": (13.0, 3.2), "Summary": (84.0, 3.2)}
+#: name, view direction, x direction, grid cell (column, row; row 0 is the upper row): third-angle projection
 VIEWS = (
-    ("Front", (0, -1, 0), (1, 0, 0), (90.0, 205.0)),
-    ("Right", (1, 0, 0), (0, 1, 0), (226.0, 205.0)),
-    ("Top", (0, 0, 1), (1, 0, 0), (90.0, 100.0)),
-    ("Isometric", (1, -1, 1), (1, 1, 0), (226.0, 108.0)),
+    ("Front", (0, -1, 0), (1, 0, 0), (0, 1)),
+    ("Right", (1, 0, 0), (0, 1, 0), (1, 1)),
+    ("Top", (0, 0, 1), (1, 0, 0), (0, 0)),
+    ("Isometric", (1, -1, 1), (1, 1, 0), (1, 0)),
 )
-CELL_W, CELL_H = 66.0, 62.0  # the view itself; balloons go in columns left and right of it
-BALLOON_GAP, BALLOON_PITCH = 24.0, 8.0  # page mm: balloon centre from the view's edge, vertical spacing
-TABLE_X, TABLE_TOP, LINE = 352.0, 272.0, 5.2  # table centre x
-NICE_SCALES = (0.02, 0.05, 0.1, 0.2, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 10.0, 20.0)
+#: ISO 5455 scales, largest first
+STANDARD_SCALES = (50.0, 20.0, 10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
+GAP_X, GAP_Y = 26.0, 17.0  # page mm left for balloons around and between the views (three gaps each way)
+BALLOON_FONT = 2.5  # mm
+CAPTION_FONT = 3.5
+#: results table columns: header, width (mm)
+TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 25.0), ("Nominal", 12.0), ("Tolerance", 18.0), ("Actual", 14.0),
+                 ("Deviation", 15.0), ("U (k=2)", 13.0), ("Verdict", 18.0), ("Feature", 20.0))
+SHEET_ROW = 30.0  # spreadsheet units per row (TechDraw draws a sheet in these units; the view's scale makes mm)
+#: page mm per unit of a symbol's SVG at scale 1: TechDraw draws a symbol's (and a sheet's) SVG units as CSS px
+SYMBOL_MM = 25.4 / 96.0
+KINK = 2.5  # mm, the horizontal end of a balloon's leader
 #: how long to wait for TechDraw to project a view (FreeCAD ≥ 0.21 projects in a worker thread)
 GEOMETRY_TIMEOUT_S = 120.0
 GUI_NEEDED = ("exporting the drawing needs the FreeCAD GUI (TechDrawGui): run it inside FreeCAD, or headless "
@@ -43,10 +73,9 @@ def _vec(t) -> "FreeCAD.Vector":
     return v.normalize() if v.Length else v
 
 
-def nice_scale(extent_w: float, extent_h: float) -> float:
-    """The largest standard scale at which a ``w × h`` view fits a cell."""
-    fit = min(CELL_W / max(extent_w, 1e-9), CELL_H / max(extent_h, 1e-9))
-    return max([s for s in NICE_SCALES if s <= fit] or [NICE_SCALES[0]])
+def scale_text(scale: float) -> str:
+    """``2:1``, ``1:1``, ``1:10``."""
+    return f"{scale:g}:1" if scale >= 1 else f"1:{1 / scale:g}"
 
 
 def _view_extent(shape, direction, xdir) -> tuple:
@@ -59,8 +88,62 @@ def _view_extent(shape, direction, xdir) -> tuple:
     return max(xs) - min(xs), max(ys) - min(ys)
 
 
+def _iso_extent(shape) -> tuple:
+    """Width and height of the isometric view at scale 1 (the shape's vertices projected; the bounding box's
+    corners would overestimate it)."""
+    x, y, _ = view_frame(VIEWS[3][1], VIEWS[3][2])
+    pts = [v.Point for v in shape.Vertexes] or [shape.BoundBox.Center]
+    for e in shape.Edges:  # circles and splines bulge beyond their vertices
+        try:
+            pts.extend(e.discretize(8))
+        except Exception:  # noqa: BLE001
+            pass
+    xs, ys = [p.dot(x) for p in pts], [p.dot(y) for p in pts]
+    return max(xs) - min(xs), max(ys) - min(ys)
+
+
+def _grid_size(shape) -> tuple:
+    """Unscaled (column 0 width, column 1 width, row 0 height, row 1 height) of the orthographic views."""
+    ext = {name: _view_extent(shape, d, x) for name, d, x, _ in VIEWS[:3]}
+    return (max(ext["Front"][0], ext["Top"][0]), ext["Right"][0], ext["Top"][1],
+            max(ext["Front"][1], ext["Right"][1]))
+
+
+def choose_scale(shape, area: tuple = VIEW_AREA) -> float:
+    """The largest ISO 5455 scale at which the front, top and right views fit ``area`` with the balloon gaps."""
+    c0, c1, r0, r1 = _grid_size(shape)
+    w, h = area[2] - area[0], area[3] - area[1]
+    for s in STANDARD_SCALES:
+        if s * (c0 + c1) + 3 * GAP_X <= w and s * (r0 + r1) + 3 * GAP_Y <= h:
+            return s
+    return STANDARD_SCALES[-1]
+
+
+def layout_views(shape, scale: float, area: tuple = VIEW_AREA) -> dict:
+    """Page rectangles of the views: name → (centre x, centre y, width, height, scale); the orthographic views
+    aligned (front/top share x, front/right share y), the isometric view in the upper right cell at the largest
+    standard scale that fits it."""
+    c0, c1, r0, r1 = (scale * v for v in _grid_size(shape))
+    x0, y0, x1, y1 = area
+    gx, gy = (x1 - x0 - c0 - c1) / 3.0, (y1 - y0 - r0 - r1) / 3.0
+    cols = (x0 + gx + c0 / 2, x0 + 2 * gx + c0 + c1 / 2)
+    rows = (y1 - gy - r0 / 2, y1 - 2 * gy - r0 - r1 / 2)
+    out = {}
+    for name, d, xd, (col, row) in VIEWS[:3]:
+        w, h = _view_extent(shape, d, xd)
+        out[name] = (cols[col], rows[row], w * scale, h * scale, scale)
+    # the isometric view: the free cell right of the top view and above the right view
+    ix0, iy0 = x0 + 1.5 * gx + c0, y1 - 1.5 * gy - r0
+    cw, ch = x1 - ix0 - 4.0, y1 - iy0 - 4.0 - CAPTION_FONT * 2
+    iw, ih = _iso_extent(shape)
+    iso = next((s for s in STANDARD_SCALES if s * iw <= cw and s * ih <= ch), STANDARD_SCALES[-1])
+    out["Isometric"] = (ix0 + (x1 - ix0) / 2, iy0 + CAPTION_FONT * 2 + (y1 - iy0 - CAPTION_FONT * 2) / 2,
+                        iw * iso, ih * iso, iso)
+    return out
+
+
 def _best_view(shape, faces: list, load: list | None = None) -> int:
-    """Index of the orthographic view showing the first face edge-on (plane) or side-on (cylinder); among equally
+    """Index of the orthographic view showing the first face edge-on (plane) or as a circle (cylinder); among equally
     good views the one with the fewest balloons so far (``load``)."""
     load = load or [0, 0, 0]
     for name in faces:
@@ -78,13 +161,18 @@ def _best_view(shape, faces: list, load: list | None = None) -> int:
         else:
             return 0
         scores = [round(abs(ref.dot(_vec(d))), 3) for _, d, _, _ in VIEWS[:3]]
+        if kind != "Plane":  # a cylinder, cone, sphere, torus: where its axis points at the viewer (a circle)
+            scores = [1.0 - sc for sc in scores]
         return min(range(3), key=lambda i: (scores[i], load[i], i))
     return 0
 
 
-def template_path(resource_dir: str | None = None) -> Path:
-    """FreeCAD's A3 landscape TechDraw template, looked up in its resource folder (the file name changed between
-    0.20 and 1.0): one of :data:`TEMPLATES`, else any other A3 landscape template there (title block first)."""
+def template_path(resource_dir: str | None = None, own: Path | None = OWN_TEMPLATE) -> Path:
+    """VoxInspect's template (``own``) if present, else FreeCAD's A3 landscape TechDraw template, looked up in its
+    resource folder (the file name changed between 0.20 and 1.0): one of :data:`TEMPLATES`, else any other A3
+    landscape template there (title block first)."""
+    if own is not None and Path(own).is_file():
+        return Path(own)
     base = Path(resource_dir if resource_dir is not None else FreeCAD.getResourceDir()) / "Mod" / "TechDraw" / "Templates"
     for name in TEMPLATES:
         if (base / name).is_file():
@@ -215,13 +303,251 @@ def _project(view, point, centre=None) -> tuple:
 
 
 def _remove_page(doc, page) -> None:
-    """Remove a page with its views, balloons first and the template last (TechDraw may take some along)."""
+    """Remove a page with its views, balloons first, the table's spreadsheet and the template last."""
     views = sorted(page.Views, key=lambda v: v.TypeId != "TechDraw::DrawViewBalloon")
-    names = [v.Name for v in views] + [page.Name] + ([page.Template.Name] if page.Template is not None else [])
+    sheets = [v.Source.Name for v in views if v.TypeId == "TechDraw::DrawViewSpreadsheet" and v.Source is not None]
+    names = [v.Name for v in views] + [page.Name] + sheets + ([page.Template.Name] if page.Template is not None else [])
     for name in names:
         if doc.getObject(name) is not None:
             doc.removeObject(name)
 
+
+# --- texts ---------------------------------------------------------------------------------------------------
+
+_NARROW, _WIDE = set("iljtfrI.,:;'|!()[] "), set("mwMWØ@%")
+
+
+def text_width(text: str, size: float) -> float:
+    """Estimated width (mm) of ``text`` in DejaVu Sans at font height ``size`` (errs on the wide side)."""
+    em = sum(0.31 if c in _NARROW else 0.86 if c in _WIDE else 0.66 if (c.isupper() or c.isdigit()) else 0.57
+             for c in str(text))
+    return em * size
+
+
+def fit_text(text: str, width: float, size: float) -> str:
+    """``text`` shortened with "…" until it fits ``width`` mm at font height ``size``."""
+    text = str(text)
+    if text_width(text, size) <= width:
+        return text
+    while text and text_width(text + "…", size) > width:
+        text = text[:-1]
+    return text.rstrip() + "…"
+
+
+def _ch_of(obj) -> dict:
+    """The characteristic dict (inspect format) back from a result object."""
+    nan = math.isnan
+    return {"id": obj.CharacteristicId, "characteristic": obj.Characteristic, "verdict": obj.Verdict,
+            "value": None if nan(obj.Value) else obj.Value, "nominal": obj.Nominal,
+            "lower": None if nan(obj.Lower) else obj.Lower, "upper": None if nan(obj.Upper) else obj.Upper}
+
+
+def _geometric(ch: dict) -> bool:
+    return is_geometric(normalise_characteristic(ch.get("characteristic") or ""))
+
+
+def _decimals(ch: dict) -> int:
+    return document._decimals(*document.absolute_limits(ch))
+
+
+def _num(x: float, d: int) -> str:
+    return document._short(x, d).replace("-", "\u2212")
+
+
+def nominal_text(ch: dict) -> str:
+    """``Ø20``, ``R5``, ``60°``, ``2``; "—" for a geometric tolerance (its nominal is the ideal form)."""
+    if _geometric(ch) or ch.get("nominal") is None:
+        return "\u2014"
+    kind = normalise_characteristic(ch.get("characteristic") or "")
+    n = _num(float(ch["nominal"]), _decimals(ch))
+    return {"diameter": f"\u00d8{n}", "radius": f"R{n}", "angle": f"{n}\u00b0"}.get(kind, n)
+
+
+def tolerance_text(ch: dict) -> str:
+    """``±0.02``, ``+0.05/−0.1``, ``0/−0.2``; a one-sided dimension as its limit (``≤ 20.05``); a geometric
+    tolerance as its zone (``0.75``)."""
+    d = _decimals(ch)
+    lo, hi = ch.get("lower"), ch.get("upper")
+    if _geometric(ch):
+        return _num(float(hi), d) if hi is not None and lo in (None, 0.0) else document.limits_text(ch)
+    if lo is None or hi is None:
+        return document.limits_text(ch).strip("[]")
+
+    def signed(x):
+        return "0" if abs(x) < 1e-12 else ("+" if x > 0 else "") + _num(x, d)
+
+    if abs(lo + hi) < 1e-12 and hi > 0:
+        return f"\u00b1{_num(hi, d)}"
+    return f"{signed(hi)}/{signed(lo)}"
+
+
+def actual_text(ch: dict) -> str:
+    return document.value_text(ch).replace("-", "\u2212")
+
+
+def deviation_text(ch: dict) -> str:
+    """Actual − nominal for a dimension (signed, the actual's decimals); "—" for a geometric tolerance (its actual
+    is the deviation) or when not measured."""
+    value = ch.get("value")
+    if _geometric(ch) or value is None or not math.isfinite(float(value)) or ch.get("nominal") is None:
+        return "\u2014"
+    d = _decimals(ch)
+    dev = round(float(value) - float(ch["nominal"]), d)
+    return f"{0.0:.{d}f}" if dev == 0 else f"{dev:+.{d}f}".replace("-", "\u2212")
+
+
+def balloon_text(ch: dict) -> str:
+    """The balloon: ``PIN1 1.970 −0.030 Ø2 ±0.02 ✗`` (id, actual, deviation, nominal + tolerance, verdict mark);
+    a geometric tolerance ``FLAT 0.0004 ≤0.01 ✓`` (actual and zone)."""
+    mark = document.SYMBOLS.get(ch.get("verdict"), "?")
+    if _geometric(ch):
+        return f"{ch.get('id')} {actual_text(ch)} \u2264{tolerance_text(ch)} {mark}"
+    dev = deviation_text(ch)
+    dev = "" if dev == "\u2014" else f" {dev}"
+    nom = nominal_text(ch)
+    return f"{ch.get('id')} {actual_text(ch)}{dev} {nom} {tolerance_text(ch)} {mark}"
+
+
+def feature_text(obj) -> str:
+    """The faces as a secondary reference: ``Face7``, ``Face111 +5``."""
+    names = [str(f) for f in obj.FeatureNames]
+    if not names:
+        return ""
+    return names[0] + (f" +{len(names) - 1}" if len(names) > 1 else "")
+
+
+def characteristic_text(obj) -> str:
+    """``position A|B|C``: the kind in words and its datums (datum letters only: faces are not datum names)."""
+    kind = str(obj.Characteristic).replace("_", " ")
+    datums = [d for d in obj.Datums if d and not is_face_name(d)]
+    return f"{kind} {'|'.join(datums)}" if datums else kind
+
+
+def plan_text(group) -> str:
+    """The plan the group was inspected against, without folders: ``protocol.csv``, ``AP242 PMI of x.stp``."""
+    try:
+        plan = str(json.loads(group.ResultsJson or "{}").get("plan") or "")
+    except ValueError:
+        plan = ""
+    if not plan:
+        return "\u2014"
+    head, sep, path = plan.rpartition(" of ")
+    if sep and ("/" in path or "\\" in path):
+        return f"{head} of {Path(path).name}"
+    return Path(plan).name if ("/" in plan or "\\" in plan) else plan
+
+
+def summary_text(group) -> str:
+    """``12 accept · 2 undecided`` (verdicts that occur)."""
+    counts = [(v, int(group.Summary.get(v, "0") or 0)) for v in document.VERDICTS]
+    return " \u00b7 ".join(f"{n} {v}" for v, n in counts if n) or "no characteristics"
+
+
+def ink(rgb) -> tuple:
+    """A verdict colour dark enough for text on white (light colours, e.g. info's light blue, darkened)."""
+    r, g, b = (float(c) for c in rgb[:3])
+    lum = 0.2126 * r + 0.7152 * g + 0.0722 * b
+    if lum <= 0.65:
+        return (r, g, b)
+    k = 0.5 / lum
+    return (r * k, g * k, b * k)
+
+
+def tint(rgb, amount: float = 0.35) -> tuple:
+    """The colour mixed with white (``amount`` of the colour): a cell background."""
+    return tuple(amount * float(c) + (1.0 - amount) for c in rgb[:3])
+
+
+# --- balloon placement ---------------------------------------------------------------------------------------
+
+def _overlap(a, b, pad: float = 0.0) -> bool:
+    return a[0] - pad < b[2] and b[0] - pad < a[2] and a[1] - pad < b[3] and b[1] - pad < a[3]
+
+
+def _inside(box, area) -> bool:
+    return box[0] >= area[0] and box[1] >= area[1] and box[2] <= area[2] and box[3] <= area[3]
+
+
+def _ccw(a, b, c) -> float:
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+def _segments_cross(p1, p2, q1, q2) -> bool:
+    d1, d2 = _ccw(q1, q2, p1), _ccw(q1, q2, p2)
+    d3, d4 = _ccw(p1, p2, q1), _ccw(p1, p2, q2)
+    return d1 * d2 < 0 and d3 * d4 < 0
+
+
+def _segment_hits_box(p, q, box) -> bool:
+    if _inside((min(p[0], q[0]), min(p[1], q[1]), max(p[0], q[0]), max(p[1], q[1])), box):
+        return True
+    corners = ((box[0], box[1]), (box[2], box[1]), (box[2], box[3]), (box[0], box[3]))
+    return any(_segments_cross(p, q, corners[i], corners[(i + 1) % 4]) for i in range(4))
+
+
+def _leader_end(anchor, box) -> tuple:
+    """Where TechDraw's leader leaves a rectangular balloon: the middle of its side facing the anchor, then a
+    horizontal kink of :data:`KINK` mm."""
+    cy = 0.5 * (box[1] + box[3])
+    return (box[0] - KINK, cy) if anchor[0] <= 0.5 * (box[0] + box[2]) else (box[2] + KINK, cy)
+
+
+def _ring(rect, dist: float, w: float, h: float, step: float):
+    """Balloon centres on a rectangle ``dist`` mm outside ``rect`` (so that the box clears it by ``dist``)."""
+    x0, y0 = rect[0] - dist - w / 2, rect[1] - dist - h / 2
+    x1, y1 = rect[2] + dist + w / 2, rect[3] + dist + h / 2
+    nx, ny = max(1, int((x1 - x0) / step)), max(1, int((y1 - y0) / step))
+    for i in range(nx + 1):
+        x = x0 + (x1 - x0) * i / nx
+        yield x, y1
+        yield x, y0
+    for j in range(1, ny):
+        y = y0 + (y1 - y0) * j / ny
+        yield x0, y
+        yield x1, y
+
+
+def place_balloons(items: list, obstacles: list, area: tuple) -> list:
+    """Greedy placement: ``items`` = [(anchor (x, y), view rectangle, width, height)] in page mm; returns
+    [(box, clean)] in the same order, each box clear of ``obstacles``, of the other boxes and inside ``area``
+    where possible (``clean`` False where no such place was found), the shortest leader that crosses few other
+    leaders and boxes."""
+    placed: list = []  # (box, leader)
+    out = []
+    for anchor, rect, w, h in items:
+        best = None
+        for dist in (4.0, 8.0, 13.0, 19.0, 27.0, 38.0):
+            for cx, cy in _ring(rect, dist, w, h, 2.5):
+                box = (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
+                if not _inside(box, area):
+                    continue
+                if any(_overlap(box, o, 1.0) for o in obstacles) or any(_overlap(box, b, 1.5) for b, _ in placed):
+                    continue
+                end = _leader_end(anchor, box)
+                cost = math.hypot(end[0] - anchor[0], end[1] - anchor[1])
+                cost += 40.0 * sum(_segments_cross(anchor, end, a, e) for _, (a, e) in placed)
+                cost += 40.0 * sum(_segment_hits_box(anchor, end, b) for b, _ in placed)
+                cost += 15.0 * sum(_segment_hits_box(anchor, end, o) for o in obstacles if o is not rect)
+                if best is None or cost < best[0]:
+                    best = (cost, box, end)
+            if best is not None and best[0] < dist + 40.0:
+                break  # a clean place at this distance: farther rings only lengthen the leader
+        if best is None:
+            box = (anchor[0] + 3.0, anchor[1] + 3.0, anchor[0] + 3.0 + w, anchor[1] + 3.0 + h)
+            placed.append((box, (anchor, _leader_end(anchor, box))))
+            out.append((box, False))
+        else:
+            placed.append((best[1], (anchor, best[2])))
+            out.append((best[1], True))
+    return out
+
+
+def balloon_size(text: str, size: float = BALLOON_FONT) -> tuple:
+    """Estimated page size (mm) of a rectangular TechDraw balloon around ``text``."""
+    return text_width(text, size) + 3.5, size * 1.45 + 2.0
+
+
+# --- the page ------------------------------------------------------------------------------------------------
 
 def build_page(doc, group=None, *, colors: dict | None = None):
     """Build (or rebuild) the drawing of ``group`` (default: the newest result group) in one transaction."""
@@ -238,10 +564,8 @@ def build_page(doc, group=None, *, colors: dict | None = None):
     colors = colors or preferences.verdict_colors()
     results = document.results_of(group)
     shape = nominal.Shape
-    extents = [_view_extent(shape, d, x) for _, d, x, _ in VIEWS]
-    scale = min(nice_scale(w, h) for w, h in extents[:3])  # one scale for the orthographic views
-    iso_scale = nice_scale(*extents[3])
     template_file = template_path()
+    plan = _plan_balloons(shape, results)
 
     with transaction(doc, f"VoxInspect: drawing {group.ResultName}"):
         for old in [o for o in doc.Objects if o.TypeId == "TechDraw::DrawPage"
@@ -251,46 +575,143 @@ def build_page(doc, group=None, *, colors: dict | None = None):
         page.Label = f"Drawing {group.ResultName}"
         page.addProperty("App::PropertyLinkGlobal", "VoxInspectGroup", "VoxInspect", "the result group drawn")
         page.VoxInspectGroup = group
+        page.addProperty("App::PropertyFloat", "VoxInspectScale", "VoxInspect", "scale of the orthographic views")
         template = doc.addObject("TechDraw::DrawSVGTemplate", "VoxInspectTemplate")
+        template.Label = "Template A3"
         template.Template = str(template_file)
         page.Template = template
+        scale, boxes = _choose_layout(shape, plan)
+        page.VoxInspectScale = scale
         _fill_title_block(template, group, scale)
+        layout = layout_views(shape, scale)
         views = []
-        for name, direction, xdir, (cx, cy) in VIEWS:
+        for name, direction, xdir, _ in VIEWS:
+            cx, cy, w, h, s = layout[name]
             view = doc.addObject("TechDraw::DrawViewPart", f"VoxInspect{name}")
             view.Label = f"{name} ({group.ResultName})"
             page.addView(view)
             view.Source = [nominal]
             view.Direction, view.XDirection = _vec(direction), _vec(xdir)
-            view.ScaleType, view.Scale = "Custom", (iso_scale if name == "Isometric" else scale)
+            view.ScaleType, view.Scale = "Custom", s
             view.X, view.Y = cx, cy
             views.append(view)
-            half_h = 0.5 * _view_extent(shape, direction, xdir)[1] * view.Scale
-            _text(doc, page, f"VoxInspectCaption{name}", [name], cx, cy - half_h - 8, (0.0, 0.0, 0.0), 4.0)
+            caption = name if s == scale else f"{name} ({scale_text(s)})"
+            note = _text(doc, page, f"VoxInspectCaption{name}", [caption], cx, cy - h / 2 - 3.5, (0.0, 0.0, 0.0),
+                         CAPTION_FONT)
+            note.Label = f"Caption {name}"
         doc.recompute()
         wait_for_geometry(views)
-        balloons = _add_balloons(doc, page, views, results, shape, scale)
+        balloons = _add_balloons(doc, page, views, layout, plan, boxes)
         _add_table(doc, page, group, results, colors)
+        _add_notes(doc, page, group, colors)
         doc.recompute()
         wait_for_geometry(views)
     if FreeCAD.GuiUp:
-        for balloon, verdict in balloons:
-            if balloon.ViewObject is not None:
-                balloon.ViewObject.Color = tuple(float(c) for c in colors[verdict])
-                balloon.ViewObject.Fontsize = 3.5
+        style_page(page, balloons, colors)
     return page
+
+
+def style_page(page, balloons: list, colors: dict) -> None:
+    """GUI-side looks: balloon colours (by verdict) and font; no frames or object labels on the page."""
+    vo = page.ViewObject
+    if vo is not None and "ShowFrames" in vo.PropertiesList:
+        vo.ShowFrames = False
+    for balloon, verdict in balloons:
+        bvo = balloon.ViewObject
+        if bvo is None:
+            continue
+        bvo.Color = ink(colors[verdict])
+        bvo.Fontsize = BALLOON_FONT
+        if "Font" in bvo.PropertiesList:
+            bvo.Font = "DejaVu Sans"
+
+
+def _plan_balloons(shape, results: list) -> list:
+    """Per result: (its best orthographic view's index, its anchor in unscaled view coordinates, its text)."""
+    load = [0, 0, 0]
+    centres = [view_centre(shape, VIEWS[k][1], VIEWS[k][2]) for k in range(3)]
+    out = []
+    for obj in results:
+        faces = [f for f in obj.FeatureNames if document.face_index(f, len(shape.Faces)) is not None]
+        k = _best_view(shape, faces, load)
+        load[k] += 1
+        point, _ = document.face_anchor(shape, faces)
+        x, y, _ = view_frame(VIEWS[k][1], VIEWS[k][2])
+        out.append((k, (point.dot(x) - centres[k][0], point.dot(y) - centres[k][1]), balloon_text(_ch_of(obj)), obj))
+    return out
+
+
+def _obstacles(layout: dict) -> list:
+    """Page rectangles balloons must not cover: the views (1 mm margin) and their captions."""
+    out = []
+    for name, (cx, cy, w, h, _) in layout.items():
+        out.append((cx - w / 2 - 1.0, cy - h / 2 - 1.0, cx + w / 2 + 1.0, cy + h / 2 + 1.0))
+        tw = text_width(name + " (1:100)", CAPTION_FONT)
+        out.append((cx - tw / 2, cy - h / 2 - 3.5 - CAPTION_FONT, cx + tw / 2, cy - h / 2 - 3.5 + CAPTION_FONT))
+    return out
+
+
+def _balloon_boxes(shape, plan: list, scale: float) -> tuple:
+    layout = layout_views(shape, scale)
+    obstacles = _obstacles(layout)
+    items = []
+    for k, (ox, oy), text, _ in plan:
+        cx, cy, w, h, _ = layout[VIEWS[k][0]]
+        rect = obstacles[2 * k]
+        items.append(((cx + ox * scale, cy + oy * scale), rect, *balloon_size(text)))
+    return place_balloons(items, obstacles, VIEW_AREA)
+
+
+def _choose_layout(shape, plan: list) -> tuple:
+    """The scale (:func:`choose_scale`, one step smaller while balloons find no free place, at most two steps)
+    and the balloons' page boxes."""
+    first = STANDARD_SCALES.index(choose_scale(shape))
+    best = None
+    for i in range(first, min(first + 3, len(STANDARD_SCALES))):
+        boxes = _balloon_boxes(shape, plan, STANDARD_SCALES[i])
+        if best is None:
+            best = (STANDARD_SCALES[i], boxes)
+        if all(clean for _, clean in boxes):
+            return STANDARD_SCALES[i], boxes
+    return best
+
+
+def _add_balloons(doc, page, views: list, layout: dict, plan: list, boxes: list) -> list:
+    out = []
+    for (k, (ox, oy), text, obj), (box, _) in zip(plan, boxes):
+        cx, cy, _, _, s = layout[VIEWS[k][0]]
+        balloon = doc.addObject("TechDraw::DrawViewBalloon", "VoxInspectBalloon")
+        balloon.Label = f"Balloon {obj.CharacteristicId}"
+        balloon.SourceView = views[k]
+        page.addView(balloon)
+        balloon.Text = text
+        balloon.BubbleShape = "Rectangle"
+        balloon.OriginX, balloon.OriginY = ox, oy
+        bx, by = 0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])
+        balloon.X, balloon.Y = (bx - cx) / s, (by - cy) / s
+        for prop, value in (("EndType", "Dot"), ("EndTypeScale", 0.6), ("KinkLength", KINK)):
+            if prop in balloon.PropertiesList:
+                try:
+                    setattr(balloon, prop, value)
+                except Exception:  # noqa: BLE001 (a value this TechDraw does not take)
+                    pass
+        out.append((balloon, obj.Verdict))
+    return out
 
 
 def _fill_title_block(template, group, scale: float) -> None:
     texts = dict(template.EditableTexts)
-    summary = ", ".join(f"{group.Summary.get(v, '0')} {v}" for v in document.VERDICTS)
-    values = {"FC-Title": f"Inspection {group.Part or group.Nominal.Label}", "Subtitle": f"{group.ResultName}: {summary}",
-              "CreationDate": time.strftime("%Y-%m-%d"), "FC-Scale": f"{scale:g}:1" if scale >= 1 else f"1:{1 / scale:g}",
-              "DrawingNumber": group.ResultName, "AuthorName": "VoxInspect", "SheetNumber": "1 / 1",
-              "SupervisorName": " ", "CheckDate": " ", "Weight": " "}
+    values = {"PartName": group.Part or group.Nominal.Label, "Cavity": group.ResultName, "Plan": plan_text(group),
+              "CreationDate": time.strftime("%Y-%m-%d"), "FC-Scale": scale_text(scale), "SheetNumber": "1/1",
+              "Summary": summary_text(group),
+              # FreeCAD's own templates (the fallback)
+              "FC-Title": f"Inspection {group.Part or group.Nominal.Label}", "Subtitle": group.ResultName,
+              "DrawingNumber": group.ResultName, "AuthorName": "VoxInspect", "SupervisorName": " ",
+              "CheckDate": " ", "Weight": " "}
     for key, value in values.items():
         if key in texts:
-            texts[key] = value
+            width, size = TITLE_FIELDS.get(key, (1e9, 1.0))
+            texts[key] = fit_text(value, width, size)
     template.EditableTexts = texts
 
 
@@ -306,82 +727,104 @@ def _text(doc, page, name: str, lines: list, x: float, y: float, rgb: tuple, siz
     return note
 
 
-def _ch_of(obj) -> dict:
-    """The characteristic dict (inspect format) back from a result object."""
-    nan = math.isnan
-    return {"id": obj.CharacteristicId, "characteristic": obj.Characteristic, "verdict": obj.Verdict,
-            "value": None if nan(obj.Value) else obj.Value, "nominal": obj.Nominal,
-            "lower": None if nan(obj.Lower) else obj.Lower, "upper": None if nan(obj.Upper) else obj.Upper}
+def _hex(rgb) -> str:
+    return "#" + "".join(f"{max(0, min(255, round(float(c) * 255))):02X}" for c in rgb[:3])
 
 
-def _add_balloons(doc, page, views: list, results: list, shape, scale: float) -> list:
-    """One balloon per result on its best view; balloons stacked in a column left or right of the view (the side
-    of their face), in the order of their faces' heights, so leaders do not cross and texts do not overlap."""
-    load = [0, 0, 0]
-    todo = []
-    centres = [view_centre(shape, VIEWS[k][1], VIEWS[k][2]) for k in range(3)]
+def table_rows(results: list) -> list:
+    """The results table as text: header, then one row per characteristic (the TABLE_COLUMNS)."""
+    rows = [[h for h, _ in TABLE_COLUMNS]]
     for obj in results:
-        faces = [f for f in obj.FeatureNames if document.face_index(f, len(shape.Faces)) is not None]
-        k = _best_view(shape, faces, load)
-        load[k] += 1
-        point, _ = document.face_anchor(shape, faces)
-        ox, oy = _project(views[k], point, centres[k])
-        todo.append((k, ox, oy, obj))
-    out = {}
-    for k in range(3):
-        w, h = _view_extent(shape, VIEWS[k][1], VIEWS[k][2])
-        for side in (-1, 1):
-            column = sorted([t for t in todo if t[0] == k and (t[1] >= 0) == (side > 0)], key=lambda t: -t[2])
-            pitch = BALLOON_PITCH / scale
-            top = 0.5 * pitch * (len(column) - 1)
-            bx = side * (0.5 * w + BALLOON_GAP / scale)
-            for j, (_, ox, oy, obj) in enumerate(column):
-                balloon = doc.addObject("TechDraw::DrawViewBalloon", "VoxInspectBalloon")
-                balloon.SourceView = views[k]
-                page.addView(balloon)
-                balloon.Text = document.annotation_text(_ch_of(obj))
-                balloon.BubbleShape = "Rectangle"
-                balloon.OriginX, balloon.OriginY = ox, oy
-                balloon.X, balloon.Y = bx, top - j * pitch
-                out[obj.Name] = (balloon, obj.Verdict)
-    return [out[obj.Name] for obj in results]
-
-
-def _pad(text: str, width: int) -> str:
-    """Left-justified with non-breaking spaces (TechDraw collapses ordinary runs of spaces)."""
-    return (text + " " * max(0, width - len(text))).replace(" ", "\u00a0")
-
-
-def _row(cells: list, widths: list) -> str:
-    return "".join(_pad(str(c), w) for c, w in zip(cells, widths))
-
-
-def _add_table(doc, page, group, results: list, colors: dict) -> None:
-    widths = [6, 17, 9, 16, 7, 2]
-    y = TABLE_TOP
-    _text(doc, page, "VoxInspectTableTitle", [f"Results: {group.ResultName}"], TABLE_X, y, (0.0, 0.0, 0.0), 5.0)
-    y -= 1.5 * LINE
-    rms = "n/a" if math.isnan(group.AlignmentRms) else f"{group.AlignmentRms * 1000:.1f} µm"
-    _text(doc, page, "VoxInspectTableInfo", [f"{group.Points} points · alignment RMS {rms}"], TABLE_X, y,
-          (0.2, 0.2, 0.2), 3.2)
-    y -= 1.4 * LINE
-    header = _row(["id", "char.", "value", "limits", "U", ""], widths)
-    _text(doc, page, "VoxInspectTableHeader", [header], TABLE_X, y, (0.0, 0.0, 0.0), 3.0, "DejaVu Sans Mono")
-    for obj in results:
-        y -= LINE
-        if y < 80:
-            _text(doc, page, "VoxInspectTableMore", ["… (see the result objects)"], TABLE_X, y, (0.0, 0.0, 0.0), 3.0)
-            break
         ch = _ch_of(obj)
-        u = "" if math.isnan(obj.Uncertainty) else f"{obj.Uncertainty:.4f}"
-        line = _row([obj.CharacteristicId[:5], obj.Characteristic[:16], document.value_text(ch),
-                     document.limits_text(ch), u, document.SYMBOLS[obj.Verdict]], widths)
-        _text(doc, page, "VoxInspectTableRow", [line], TABLE_X, y, colors[obj.Verdict], 3.0, "DejaVu Sans Mono")
-    y -= 1.6 * LINE
-    x = TABLE_X - 48
+        u = "" if math.isnan(obj.Uncertainty) else f"{obj.Uncertainty:.{max(3, _decimals(ch))}f}"
+        rows.append([obj.CharacteristicId, characteristic_text(obj), nominal_text(ch), tolerance_text(ch),
+                     actual_text(ch), deviation_text(ch), u, obj.Verdict, feature_text(obj)])
+    return rows
+
+
+def _column(i: int) -> str:
+    return chr(ord("A") + i)
+
+
+def _add_table(doc, page, group, results: list, colors: dict):
+    """The results table: a spreadsheet drawn by ``TechDraw::DrawViewSpreadsheet`` in the table area, rows as
+    high as fit (5 mm down to 3 mm; characteristics that do not fit are counted in a last row)."""
+    import Spreadsheet  # noqa: F401 (registers Spreadsheet::Sheet)
+
+    x0, y0, x1, y1 = TABLE_AREA
+    title_h = 9.0
+    rows = table_rows(results)
+    row_h = max(3.0, min(5.0, (y1 - y0 - title_h) / len(rows)))
+    capacity = int((y1 - y0 - title_h) / row_h)
+    if len(rows) > capacity:
+        hidden = len(rows) - capacity + 1
+        rows = rows[:capacity - 1] + [["", f"… {hidden} more characteristics: see the report"] + [""] * 7]
+    k = row_h / SHEET_ROW  # mm per sheet unit
+    font_units = round(0.52 * SHEET_ROW)
+    font_mm = font_units * k
+    sheet = doc.addObject("Spreadsheet::Sheet", "VoxInspectTableSheet")
+    sheet.Label = f"Results table {group.ResultName}"
+    for i, (_, width) in enumerate(TABLE_COLUMNS):
+        sheet.setColumnWidth(_column(i), int(round(width / k)))
+    last = _column(len(TABLE_COLUMNS) - 1)
+    verdict_col = _column(7)
+    for r, row in enumerate(rows, 1):
+        sheet.setRowHeight(str(r), int(SHEET_ROW))
+        for i, cell in enumerate(row):
+            if cell == "":
+                continue
+            width = TABLE_COLUMNS[i][1] if (r == 1 or row[0] or i != 1) else x1 - x0 - TABLE_COLUMNS[0][1]
+            sheet.set(f"{_column(i)}{r}", "'" + fit_text(cell, width - 12.0 * k - 0.5, font_mm))
+        if r > 1 and row[0]:
+            for i in (2, 3, 4, 5, 6):
+                sheet.setAlignment(f"{_column(i)}{r}", "right")
+            verdict = results[r - 2].Verdict
+            sheet.setBackground(f"{verdict_col}{r}", tint(colors[verdict]))
+            sheet.setForeground(f"{verdict_col}{r}", tuple(0.6 * c for c in ink(colors[verdict])))
+            sheet.setBackground(f"A{r}", tint(colors[verdict], 0.2))
+    sheet.setStyle(f"A1:{last}1", "bold")
+    sheet.setBackground(f"A1:{last}1", (0.88, 0.88, 0.88))
+    doc.recompute()
+    table = doc.addObject("TechDraw::DrawViewSpreadsheet", "VoxInspectTable")
+    table.Label = f"Results table {group.ResultName}"
+    page.addView(table)
+    table.Source = sheet
+    table.CellStart, table.CellEnd = "A1", f"{last}{len(rows)}"
+    table.Font = "DejaVu Sans"
+    table.TextSize = font_units
+    table.LineWidth = 0.25 / k
+    table.ScaleType, table.Scale = "Custom", k / SYMBOL_MM
+    width = sum(w for _, w in TABLE_COLUMNS)
+    height = len(rows) * row_h
+    table.X, table.Y = x0 + width / 2, y1 - title_h - height / 2
+    title = _text(doc, page, "VoxInspectTableTitle", [fit_text(f"Results {group.ResultName}", width, 4.5)],
+                  x0 + width / 2, y1 - 3.5, (0.0, 0.0, 0.0), 4.5)
+    title.Label = "Results table title"
+    return table
+
+
+def _add_notes(doc, page, group, colors: dict) -> None:
+    """The band left of the title block: verdict colours, how to read a balloon, the scan and its alignment."""
+    x0, y0, x1, y1 = NOTES_AREA
+    rms = "n/a" if math.isnan(group.AlignmentRms) else f"{group.AlignmentRms * 1000:.1f} \u00b5m"
+    lines = ["Balloon: id  actual  deviation  nominal+tolerance  mark (mm, \u00b0)",
+             "U: expanded measurement uncertainty (k = 2); undecided: a limit lies within U of the actual "
+             "(ISO 14253-1)",
+             f"Scan: {group.Points} points, alignment RMS {rms}"
+             + (f"; {len(group.Warnings)} warning(s) in the report" if len(group.Warnings) else "")]
+    size = 2.6
+    for i, line in enumerate(lines):
+        line = fit_text(line, x1 - x0, size)
+        w = text_width(line, size)
+        note = _text(doc, page, "VoxInspectNote", [line], x0 + w / 2, y1 - 9.0 - i * 5.0, (0.15, 0.15, 0.15), size)
+        note.Label = f"Note {i + 1}"
+    x = x0
     for verdict in document.VERDICTS:
-        _text(doc, page, "VoxInspectLegend", [f"\u25A0 {verdict}"], x, y, colors[verdict], 3.2)
-        x += 30
+        label = f"\u25A0 {verdict}"
+        w = text_width(label, 3.2)
+        note = _text(doc, page, "VoxInspectLegend", [label], x + w / 2, y1 - 3.0, ink(colors[verdict]), 3.2)
+        note.Label = f"Legend {verdict}"
+        x += w + 6.0
 
 
 def export_page(page, pdf_path, svg_path=None) -> tuple:
