@@ -1,10 +1,24 @@
-"""The TechDraw page headless, on FreeCAD 0.20 and 1.x: the template found by its name in this FreeCAD, every
-part view projected before the balloons ask TechDraw for face positions (1.x projects in a worker thread and
-crashes if asked too early), one balloon per result."""
+"""The TechDraw page, headless on FreeCAD 0.20 and 1.x, and its PDF/SVG export in the real GUI (under Xvfb).
+
+Headless: the template found (VoxInspect's own, FreeCAD's as a fallback), every part view projected before the
+balloons are placed (1.x projects in a worker thread and crashes if asked too early), the largest ISO 5455 scale
+at which the views fit their area (checked against the edges TechDraw drew), one balloon and one table row per
+characteristic with the right texts, verdict colours in the table, no internal names where a designer reads.
+GUI: the exported SVG parsed — a balloon text per characteristic in its verdict's colour, the title block's
+texts — on the demo lever and on NIST CTC-01 inspected against its own PMI.
+"""
 
 from __future__ import annotations
 
 import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 
@@ -12,28 +26,168 @@ from freecad_voxinspect.workbench.app import import_freecad
 
 FreeCAD = import_freecad()
 
+from freecad_voxinspect import demo  # noqa: E402
 from freecad_voxinspect.cloud.io import write_cloud  # noqa: E402
-from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
-from freecad_voxinspect.workbench.app import api, drawing  # noqa: E402
-from freecad_voxinspect.workbench.app.parts import build_part, save_step  # noqa: E402
-from freecad_voxinspect.workbench.app.shapes import nominal_from_shape  # noqa: E402
 from freecad_voxinspect.cloud.virtualscan import virtual_scan  # noqa: E402
+from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
+from freecad_voxinspect.workbench.app import api, document, drawing, preferences  # noqa: E402
+from freecad_voxinspect.workbench.app.parts import build_part, save_step  # noqa: E402
+from freecad_voxinspect.workbench.app.shapes import load_nominal, nominal_from_shape  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CTC01 = REPO / "tests" / "data" / "nist-pmi" / "nist_ctc_01_asme1_ap242-e1.stp"
+FACE = re.compile(r"\bFace\d+\b")
 
 
-def test_the_template_is_this_freecads_a3_landscape(tmp_path):
+# --- inputs: the demo lever (pin 1 moulded Ø1.97) and NIST CTC-01 with its PMI, each inspected once -------------
+
+@pytest.fixture(scope="module")
+def inspected(tmp_path_factory):
+    """Factory ``inspected(name) -> FCStd path`` (``lever`` or ``ctc01``), each built and inspected once."""
+    tmp = tmp_path_factory.mktemp("drawing")
+    cache: dict = {}
+
+    def get(name: str) -> Path:
+        if name in cache:
+            return cache[name]
+        doc = FreeCAD.newDocument(f"Drawing_{name}")
+        try:
+            if name == "lever":
+                step = save_step(demo._lever(), tmp / "lever.step")
+                (tmp / "protocol.csv").write_text(demo.PROTOCOL)
+                scan = virtual_scan(nominal_from_shape(demo._lever(pin1_d=1.97), "moulded"), spacing=0.12,
+                                    sigma=0.004, seed=7)
+                write_cloud(tmp / "Cavity1.ply", scan.points)
+                part = api.load_part(doc, step, name="Lever")
+                api.inspect(doc, part, str(tmp / "Cavity1.ply"), str(tmp / "protocol.csv"), deviation=False)
+            else:
+                scan = virtual_scan(load_nominal(CTC01), spacing=3.5, sigma=0.004, seed=1)
+                write_cloud(tmp / "cavity_2.ply", scan.points)
+                part = api.load_part(doc, CTC01, name="CTC01")
+                api.inspect(doc, part, str(tmp / "cavity_2.ply"), None, deviation=False)
+            path = tmp / f"{name}.FCStd"
+            doc.saveAs(str(path))
+        finally:
+            FreeCAD.closeDocument(doc.Name)
+        cache[name] = path
+        return path
+
+    return get
+
+
+@pytest.fixture
+def page_of(inspected):
+    """Factory ``page_of(name) -> (doc, page)``: the inspected document opened, its drawing built headless."""
+    opened = []
+
+    def get(name: str):
+        doc = FreeCAD.openDocument(str(inspected(name)))
+        opened.append(doc.Name)
+        return doc, drawing.build_page(doc)
+
+    yield get
+    for name in opened:
+        if name in FreeCAD.listDocuments():
+            drawing.wait_for_geometry(FreeCAD.getDocument(name).Objects)
+            FreeCAD.closeDocument(name)
+
+
+def _mm(q) -> float:
+    """A length property (a Quantity on some FreeCAD versions) in mm."""
+    return float(getattr(q, "Value", q))
+
+
+def _views(page, type_id):
+    return [v for v in page.Views if v.TypeId == type_id]
+
+
+def _edge_box(view) -> tuple:
+    """Page rectangle of what TechDraw drew for ``view`` (its projected edges, placed at X, Y)."""
+    edges = view.getVisibleEdges() + view.getHiddenEdges()
+    bb = edges[0].BoundBox
+    for e in edges[1:]:
+        bb.add(e.BoundBox)
+    x, y = _mm(view.X), _mm(view.Y)
+    return (x + bb.XMin, y - bb.YMax, x + bb.XMax, y - bb.YMin)
+
+
+def _within(box, area, tol=0.2) -> bool:
+    return box[0] >= area[0] - tol and box[1] >= area[1] - tol and box[2] <= area[2] + tol and box[3] <= area[3] + tol
+
+
+def _same_colour(hex_colour: str, rgb) -> bool:
+    """``#RRGGBB`` equals the float colour ``rgb`` to one step of 8 bits (FreeCAD truncates, Python rounds)."""
+    got = [int(hex_colour.lstrip("#")[i:i + 2], 16) for i in (0, 2, 4)]
+    return all(abs(g - 255.0 * float(c)) <= 1.0 for g, c in zip(got, rgb[:3]))
+
+
+def _table_cells(table) -> dict:
+    """The table view's SVG (what TechDraw draws) as {(row, column): (text, cell fill)}; rows from 0 (header)."""
+    root = ET.fromstring(table.Symbol)
+    ns = "{http://www.w3.org/2000/svg}"
+    cells: dict = {}
+    for col, group in enumerate(g for g in root.iter(f"{ns}g") if re.search(r"_col[A-Z]+$", g.get("id", ""))):
+        rects = [r for r in group if r.tag == f"{ns}rect"]
+        texts = [t for t in group if t.tag == f"{ns}text"]
+        for rect in rects:
+            y, h = float(rect.get("y")), float(rect.get("height"))
+            row = round(y / h)
+            fill = re.search(r"fill:([^;]+);", rect.get("style", "")).group(1)
+            inside = [t.text or "" for t in texts if y < float(t.get("y")) < y + h]
+            cells[(row, col)] = (inside[0] if inside else "", fill)
+    return cells
+
+
+# --- text formats ------------------------------------------------------------------------------------------
+
+def test_tolerance_and_deviation_texts():
+    ch = {"id": "D", "characteristic": "diameter", "nominal": 20.0, "lower": -0.1, "upper": 0.05, "value": 20.0004,
+          "verdict": "accept"}
+    assert drawing.nominal_text(ch) == "Ø20" and drawing.tolerance_text(ch) == "+0.05/\u22120.1"
+    assert drawing.deviation_text(ch) == "0.000"  # rounded to zero: no sign
+    assert drawing.balloon_text(ch) == "D 20.000 0.000 Ø20 +0.05/\u22120.1 \u2713"
+    sym = dict(ch, characteristic="distance", nominal=2.0, lower=-0.02, upper=0.02, value=1.9702, verdict="reject")
+    assert drawing.tolerance_text(sym) == "\u00b10.02" and drawing.deviation_text(sym) == "\u22120.030"
+    assert drawing.balloon_text(sym) == "D 1.970 \u22120.030 2 \u00b10.02 \u2717"
+    one = dict(sym, lower=-0.2, upper=0.0)
+    assert drawing.tolerance_text(one) == "0/\u22120.2"
+    assert drawing.tolerance_text(dict(sym, lower=None)) == "\u2264 2.02"
+    flat = {"id": "F", "characteristic": "flatness", "nominal": 0.0, "lower": None, "upper": 0.01, "value": None,
+            "verdict": "not measured"}
+    assert drawing.nominal_text(flat) == "\u2014" and drawing.deviation_text(flat) == "\u2014"
+    assert drawing.balloon_text(flat) == "F n/m \u22640.01 \u2013"
+    assert drawing.nominal_text(dict(ch, characteristic="angle", nominal=60.0)) == "60\u00b0"
+    assert [drawing.scale_text(s) for s in (0.1, 0.5, 1.0, 2.0)] == ["1:10", "1:2", "1:1", "2:1"]
+
+
+def test_texts_are_shortened_to_fit_their_field():
+    text = "nist_ctc_01_asme1_ap242-e1 and a very long part name that no title block holds"
+    short = drawing.fit_text(text, 60.0, 5.0)
+    assert short.endswith("…") and drawing.text_width(short, 5.0) <= 60.0 < drawing.text_width(text, 5.0)
+    assert drawing.fit_text("lever", 60.0, 5.0) == "lever"
+
+
+def test_the_template_is_voxinspects_with_the_fields_written(tmp_path):
     path = drawing.template_path()
-    assert path.is_file() and path.name in drawing.TEMPLATES
-    assert 'freecad:editable="FC-Title"' in path.read_text(encoding="utf-8")
+    assert path == drawing.OWN_TEMPLATE and path.is_file()
+    svg = path.read_text(encoding="utf-8")
+    for key in drawing.TITLE_FIELDS:
+        assert f'freecad:editable="{key}"' in svg
+    # FreeCAD's own A3 template as the fallback, found by its name in 0.20 or 1.x
+    fallback = drawing.template_path(own=None)
+    assert fallback.name in drawing.TEMPLATES and 'freecad:editable="FC-Title"' in fallback.read_text("utf-8")
     base = tmp_path / "Mod" / "TechDraw" / "Templates"
     base.mkdir(parents=True)
     (base / "A3_Landscape_blank.svg").write_text("<svg/>")
     (base / "A3_Landscape_ISO5457_minimal.svg").write_text("<svg/>")
-    assert drawing.template_path(str(tmp_path)).name == "A3_Landscape_ISO5457_minimal.svg"  # title block first
+    assert drawing.template_path(str(tmp_path), own=None).name == "A3_Landscape_ISO5457_minimal.svg"
     (base / "A3_Landscape_TD.svg").write_text("<svg/>")
-    assert drawing.template_path(str(tmp_path)).name == "A3_Landscape_TD.svg"
+    assert drawing.template_path(str(tmp_path), own=None).name == "A3_Landscape_TD.svg"
     with pytest.raises(VoxInspectError, match="no A3 landscape TechDraw template"):
-        drawing.template_path(str(tmp_path / "nowhere"))
+        drawing.template_path(str(tmp_path / "nowhere"), own=tmp_path / "missing.svg")
 
+
+# --- the page, headless ------------------------------------------------------------------------------------
 
 def test_page_is_built_headless_with_a_balloon_per_result(doc, tmp_path):
     shape = build_part("gauge_block")[0]
@@ -50,13 +204,127 @@ def test_page_is_built_headless_with_a_balloon_per_result(doc, tmp_path):
     part = api.load_part(doc, step)
     api.inspect(doc, part, str(tmp_path / "gauge.ply"), str(tmp_path / "plan.json"), deviation=False)
     page = drawing.build_page(doc)
-    assert page.Template.Template.endswith(drawing.TEMPLATES) or page.Template.Template.endswith(".svg")
-    views = [v for v in page.Views if v.TypeId == "TechDraw::DrawViewPart"]
+    views = _views(page, "TechDraw::DrawViewPart")
     assert len(views) == 4 and all(len(v.getVisibleEdges()) >= 4 for v in views)
-    balloons = [v for v in page.Views if v.TypeId == "TechDraw::DrawViewBalloon"]
+    balloons = _views(page, "TechDraw::DrawViewBalloon")
     assert sorted(b.Text.split()[0] for b in balloons) == ["F", "T"]
     assert all(b.SourceView in views for b in balloons)
-    assert dict(page.Template.EditableTexts)["DrawingNumber"] == "gauge"
+    texts = dict(page.Template.EditableTexts)
+    assert texts["Cavity"] == "gauge" and texts["PartName"] == "gauge" and texts["Plan"] == "plan.json"
+    drawing.build_page(doc)  # rebuilt: the old page, its table and its spreadsheet are gone
+    assert len([o for o in doc.Objects if o.TypeId == "TechDraw::DrawPage"]) == 1
+    assert len([o for o in doc.Objects if o.TypeId == "Spreadsheet::Sheet"]) == 1
+    drawing.wait_for_geometry(doc.Objects)
+
+
+@pytest.mark.parametrize("name, scale", [("lever", 2.0), ("ctc01", 0.1)])
+def test_views_at_the_largest_standard_scale_that_fits(page_of, name, scale):
+    doc, page = page_of(name)
+    shape = page.VoxInspectGroup.Nominal.Shape
+    assert drawing.choose_scale(shape) == scale and page.VoxInspectScale == scale
+    bigger = drawing.STANDARD_SCALES[drawing.STANDARD_SCALES.index(scale) - 1]
+    c0, c1, r0, r1 = drawing._grid_size(shape)
+    w, h = (drawing.VIEW_AREA[2] - drawing.VIEW_AREA[0]), (drawing.VIEW_AREA[3] - drawing.VIEW_AREA[1])
+    assert bigger * (c0 + c1) > w - 3 * drawing.GAP_X or bigger * (r0 + r1) > h - 3 * drawing.GAP_Y
+    views = {v.Name: v for v in _views(page, "TechDraw::DrawViewPart")}
+    assert {v.Scale for n, v in views.items() if n != "VoxInspectIsometric"} == {scale}
+    boxes = {n: _edge_box(v) for n, v in views.items()}
+    for n, box in boxes.items():  # what TechDraw drew lies in the view area, in the frame, clear of the title block
+        assert _within(box, drawing.VIEW_AREA) and _within(box, drawing.FRAME), (n, box)
+    names = sorted(boxes)
+    for i, a in enumerate(names):  # and the views do not overlap each other
+        for b in names[i + 1:]:
+            assert not drawing._overlap(boxes[a], boxes[b]), (a, b)
+    front, top, right = boxes["VoxInspectFront"], boxes["VoxInspectTop"], boxes["VoxInspectRight"]
+    assert top[1] > front[3] and right[0] > front[2]  # third angle: top above, right view right of the front
+    assert _mm(views["VoxInspectFront"].X) == pytest.approx(_mm(views["VoxInspectTop"].X))
+    assert _mm(views["VoxInspectFront"].Y) == pytest.approx(_mm(views["VoxInspectRight"].Y))
+    assert dict(page.Template.EditableTexts)["FC-Scale"] == drawing.scale_text(scale)
+
+
+@pytest.mark.parametrize("name", ["lever", "ctc01"])
+def test_one_balloon_and_one_table_row_per_characteristic(page_of, name):
+    doc, page = page_of(name)
+    group = page.VoxInspectGroup
+    results = document.results_of(group)
+    colors = preferences.verdict_colors()
+    balloons = _views(page, "TechDraw::DrawViewBalloon")
+    assert sorted(b.Text for b in balloons) == sorted(drawing.balloon_text(drawing._ch_of(r)) for r in results)
+    for r in results:  # the balloon carries actual, deviation and tolerance
+        b = next(b for b in balloons if b.Text.split()[0] == r.CharacteristicId)
+        ch = drawing._ch_of(r)
+        assert drawing.actual_text(ch) in b.Text and drawing.tolerance_text(ch) in b.Text
+        if not drawing._geometric(ch) and ch["value"] is not None:
+            assert f" {drawing.deviation_text(ch)} " in b.Text
+    table = _views(page, "TechDraw::DrawViewSpreadsheet")
+    assert len(table) == 1
+    cells = _table_cells(table[0])
+    header = [cells[(0, c)][0] for c in range(len(drawing.TABLE_COLUMNS))]
+    assert header == [h for h, _ in drawing.TABLE_COLUMNS]
+    assert max(r for r, _ in cells) == len(results)  # one row per characteristic, none left out
+    for row, r in enumerate(results, 1):
+        ch = drawing._ch_of(r)
+        got = [cells[(row, c)][0] for c in range(len(drawing.TABLE_COLUMNS))]
+        assert got[0] == r.CharacteristicId and got[2:6] == [drawing.nominal_text(ch), drawing.tolerance_text(ch),
+                                                             drawing.actual_text(ch), drawing.deviation_text(ch)]
+        assert got[7] == r.Verdict  # the verdict in words, its cell in the verdict's colour
+        assert _same_colour(cells[(row, 7)][1], drawing.tint(colors[r.Verdict])), (r.Verdict, cells[(row, 7)])
+    verdicts = {r.Verdict for r in results}
+    assert ("reject" in verdicts) if name == "lever" else ("undecided" in verdicts or "accept" in verdicts)
+    # the table lies in its area at the size it was laid out for
+    t = table[0]
+    k = t.Scale * drawing.SYMBOL_MM
+    root = ET.fromstring(t.Symbol)
+    width = sum(float(r.get("width")) for r in root.iter("{http://www.w3.org/2000/svg}rect")
+                if float(r.get("y")) == 0.0) * k
+    height = (len(results) + 1) * drawing.SHEET_ROW * k
+    assert width == pytest.approx(sum(w for _, w in drawing.TABLE_COLUMNS), abs=1.0)
+    tx, ty = _mm(t.X), _mm(t.Y)
+    box = (tx - width / 2, ty - height / 2, tx + width / 2, ty + height / 2)
+    assert _within(box, drawing.TABLE_AREA, tol=0.5), box
+
+
+@pytest.mark.parametrize("name", ["lever", "ctc01"])
+def test_balloons_clear_of_views_and_of_each_other(page_of, name):
+    doc, page = page_of(name)
+    views = {v.Name: v for v in _views(page, "TechDraw::DrawViewPart")}
+    drawn = [_edge_box(v) for v in views.values()]
+    boxes = []
+    for b in _views(page, "TechDraw::DrawViewBalloon"):
+        v = b.SourceView
+        cx, cy = _mm(v.X) + v.Scale * _mm(b.X), _mm(v.Y) + v.Scale * _mm(b.Y)
+        w, h = drawing.balloon_size(b.Text)
+        boxes.append((b.Text, (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)))
+        anchor = (_mm(v.X) + v.Scale * _mm(b.OriginX), _mm(v.Y) + v.Scale * _mm(b.OriginY))
+        assert _within((*anchor, *anchor), _edge_box(v), tol=0.5), b.Text  # the leader starts on its view
+    for i, (text, box) in enumerate(boxes):
+        assert _within(box, drawing.VIEW_AREA), text
+        assert not any(drawing._overlap(box, d) for d in drawn), text
+        assert not any(drawing._overlap(box, other) for _, other in boxes[i + 1:]), text
+
+
+@pytest.mark.parametrize("name", ["lever", "ctc01"])
+def test_no_internal_names_where_the_designer_reads(page_of, name):
+    doc, page = page_of(name)
+    group = page.VoxInspectGroup
+    internal = {o.Name for o in doc.Objects} - {o.Label for o in doc.Objects}
+    title = dict(page.Template.EditableTexts)
+    texts = [title[k] for k in drawing.TITLE_FIELDS]
+    texts += [b.Text for b in _views(page, "TechDraw::DrawViewBalloon")]
+    texts += [line for n in _views(page, "TechDraw::DrawViewAnnotation") for line in n.Text]
+    cells = _table_cells(_views(page, "TechDraw::DrawViewSpreadsheet")[0])
+    feature = len(drawing.TABLE_COLUMNS) - 1
+    texts += [text for (_, col), (text, _) in cells.items() if col != feature]  # face names: the last column only
+    for text in texts:
+        assert not FACE.search(text), text
+        assert not any(re.search(rf"\b{re.escape(n)}\b", text) for n in internal), text
+        assert "VoxInspect" not in text, text
+    assert title["PartName"] == (group.Part or group.Nominal.Label) and title["Cavity"] == group.ResultName
+    assert any(FACE.search(text) for (_, col), (text, _) in cells.items() if col == feature)  # secondary reference
+    for key, (width, size) in drawing.TITLE_FIELDS.items():  # every title text fits its field
+        assert drawing.text_width(title[key], size) <= width, (key, title[key])
+    if name == "ctc01":
+        assert title["Plan"] == f"AP242 PMI of {CTC01.name}"
 
 
 @pytest.mark.parametrize("name", ["din_rail_clip", "latching_lever"])
@@ -89,3 +357,89 @@ def test_balloon_anchors_are_projected_as_techdraw_draws_the_views(doc, name):
         got = (bb.XMin, bb.XMax, bb.YMin, bb.YMax)
         assert got == pytest.approx((min(xs), max(xs), min(ys), max(ys)), abs=0.05), (direction, got)
     drawing.wait_for_geometry(page.Views)
+
+
+# --- the export, in the GUI --------------------------------------------------------------------------------
+
+GUI_SCRIPT = r'''
+import json, os, traceback
+from PySide import QtCore
+import FreeCAD as App, FreeCADGui as Gui
+JOB = json.load(open(os.environ["VOXINSPECT_DRAWING_JOB"]))
+def main():
+    out = {}
+    try:
+        from freecad_voxinspect.workbench.app import api
+        for case in JOB["cases"]:
+            doc = App.openDocument(case["fcstd"])
+            page = api.export_drawing(doc, case["pdf"], case["svg"])
+            out[case["name"]] = {"balloon_colors": {b.Text: list(b.ViewObject.Color[:3]) for b in page.Views
+                                                    if b.TypeId == "TechDraw::DrawViewBalloon"},
+                                 "frames": getattr(page.ViewObject, "ShowFrames", None)}
+            App.closeDocument(doc.Name)
+    except Exception:
+        out["error"] = traceback.format_exc()
+    json.dump(out, open(JOB["result"], "w"))
+    for d in list(App.listDocuments().values()):
+        App.closeDocument(d.Name)
+    QtCore.QTimer.singleShot(0, Gui.getMainWindow().close)
+    QtCore.QTimer.singleShot(8000, lambda: os._exit(3))
+QtCore.QTimer.singleShot(0, main)
+'''
+
+
+@pytest.fixture(scope="module")
+def exported(inspected, tmp_path_factory):
+    """The drawings of the lever and CTC-01 exported by the FreeCAD GUI under Xvfb: {name: (svg, pdf, record)}."""
+    if not shutil.which("xvfb-run") or not shutil.which("freecad"):
+        pytest.skip("xvfb-run or freecad missing")
+    tmp = tmp_path_factory.mktemp("drawing_gui")
+    home = tmp / "home"
+    subprocess.run([sys.executable, "-m", "freecad_voxinspect.install", "--home", str(home)], check=True,
+                   cwd=REPO, capture_output=True)
+    cases = [{"name": n, "fcstd": str(inspected(n)), "pdf": str(tmp / f"{n}.pdf"), "svg": str(tmp / f"{n}.svg")}
+             for n in ("lever", "ctc01")]
+    (tmp / "job.json").write_text(json.dumps({"cases": cases, "result": str(tmp / "result.json")}))
+    (tmp / "export.py").write_text(GUI_SCRIPT)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
+    env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_DRAWING_JOB=str(tmp / "job.json"))
+    proc = subprocess.run(["timeout", "240", "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
+                           str(tmp / "export.py")], env=env, cwd=tmp, capture_output=True, text=True, timeout=260)
+    assert (tmp / "result.json").exists(), f"rc {proc.returncode}: {proc.stderr[-2000:]}"
+    record = json.loads((tmp / "result.json").read_text())
+    assert "error" not in record, record["error"]
+    return {c["name"]: (Path(c["svg"]), Path(c["pdf"]), record[c["name"]]) for c in cases}
+
+
+def _svg_texts(svg: Path) -> list:
+    """(text, fill) of every text element of an exported page (tspans joined)."""
+    root = ET.parse(svg).getroot()
+    return [("".join(t.itertext()).strip(), (t.get("fill") or "").upper())
+            for t in root.iter("{http://www.w3.org/2000/svg}text")]
+
+
+@pytest.mark.parametrize("name", ["lever", "ctc01"])
+def test_exported_svg_has_a_balloon_per_characteristic_in_its_verdict_colour(exported, inspected, name):
+    svg, pdf, record = exported[name]
+    assert pdf.stat().st_size > 10_000 and pdf.read_bytes()[:5] == b"%PDF-"
+    assert record["frames"] in (False, None)  # inside FreeCAD no frames and object labels on the page
+    doc = FreeCAD.openDocument(str(inspected(name)))
+    try:
+        group = document.result_groups(doc)[-1]
+        results = document.results_of(group)
+        expected = {drawing.balloon_text(drawing._ch_of(r)): r.Verdict for r in results}
+        part = group.Part or group.Nominal.Label
+        cavity = group.ResultName
+    finally:
+        FreeCAD.closeDocument(doc.Name)
+    colors = preferences.verdict_colors()
+    texts = _svg_texts(svg)
+    found = {t: fill for t, fill in texts if t in expected}
+    assert set(found) == set(expected)  # every balloon drawn, with its text
+    assert len([t for t, _ in texts if t in expected]) == len(expected)  # and once
+    for text, verdict in expected.items():
+        assert _same_colour(found[text], drawing.ink(colors[verdict])), (text, verdict, found[text])
+        assert record["balloon_colors"][text] == pytest.approx(list(drawing.ink(colors[verdict])), abs=2e-3)
+    words = [t for t, _ in texts]
+    assert part in words and cavity in words  # the title block's texts, as written
+    assert not any(FACE.search(t) or "VoxInspect" in t for t in words)  # the table (with its faces) is drawn as paths

@@ -56,8 +56,8 @@ GAP_X, GAP_Y = 26.0, 17.0  # page mm left for balloons around and between the vi
 BALLOON_FONT = 2.5  # mm
 CAPTION_FONT = 3.5
 #: results table columns: header, width (mm)
-TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 25.0), ("Nominal", 12.0), ("Tolerance", 18.0), ("Actual", 14.0),
-                 ("Deviation", 15.0), ("U (k=2)", 13.0), ("Verdict", 18.0), ("Feature", 20.0))
+TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 26.0), ("Nominal", 13.0), ("Tolerance", 20.0), ("Actual", 14.0),
+                 ("Deviation", 14.0), ("U (k=2)", 12.0), ("Verdict", 19.0), ("Feature", 17.0))
 SHEET_ROW = 30.0  # spreadsheet units per row (TechDraw draws a sheet in these units; the view's scale makes mm)
 #: page mm per unit of a symbol's SVG at scale 1: TechDraw draws a symbol's (and a sheet's) SVG units as CSS px
 SYMBOL_MM = 25.4 / 96.0
@@ -314,7 +314,7 @@ def _remove_page(doc, page) -> None:
 
 # --- texts ---------------------------------------------------------------------------------------------------
 
-_NARROW, _WIDE = set("iljtfrI.,:;'|!()[] "), set("mwMWØ@%")
+_NARROW, _WIDE = set("iljtfrI.,:;'|!()[] "), set("mwMWØ@%+\u2212=\u00b1\u2264\u2265\u00d7")
 
 
 def text_width(text: str, size: float) -> float:
@@ -760,10 +760,10 @@ def _add_table(doc, page, group, results: list, colors: dict):
         hidden = len(rows) - capacity + 1
         rows = rows[:capacity - 1] + [["", f"… {hidden} more characteristics: see the report"] + [""] * 7]
     k = row_h / SHEET_ROW  # mm per sheet unit
-    font_units = round(0.52 * SHEET_ROW)
+    font_units = round(0.46 * SHEET_ROW)
     font_mm = font_units * k
     sheet = doc.addObject("Spreadsheet::Sheet", "VoxInspectTableSheet")
-    sheet.Label = f"Results table {group.ResultName}"
+    sheet.Label = f"Results sheet {group.ResultName}"
     for i, (_, width) in enumerate(TABLE_COLUMNS):
         sheet.setColumnWidth(_column(i), int(round(width / k)))
     last = _column(len(TABLE_COLUMNS) - 1)
