@@ -153,7 +153,7 @@ def test_drawing_exported_with_coloured_balloons(gui):
     d = gui["drawing"]
     assert d["pdf_size"] > 10_000 and d["svg_size"] > 10_000
     assert d["views"] == sorted(["Front (cavity_1)", "Right (cavity_1)", "Top (cavity_1)", "Isometric (cavity_1)"])
-    assert d["balloons"][1] == "D1 4.071 [3.97, 4.03] \u2717"
+    assert d["balloons"][1] == "D1 4.071 +0.071 \u00d84 \u00b10.03 \u2717"  # id, actual, deviation, tolerance
     colors = preferences.verdict_colors()
     assert d["balloon_colors"][1] == pytest.approx(colors["reject"], abs=2e-3)
     assert d["balloon_colors"][0] == pytest.approx(colors["accept"], abs=2e-3)

@@ -125,15 +125,18 @@ def layout_views(shape, scale: float, area: tuple = VIEW_AREA) -> dict:
     standard scale that fits it."""
     c0, c1, r0, r1 = (scale * v for v in _grid_size(shape))
     x0, y0, x1, y1 = area
-    gx, gy = (x1 - x0 - c0 - c1) / 3.0, (y1 - y0 - r0 - r1) / 3.0
-    cols = (x0 + gx + c0 / 2, x0 + 2 * gx + c0 + c1 / 2)
-    rows = (y1 - gy - r0 / 2, y1 - 2 * gy - r0 - r1 / 2)
+    # the views kept together (the gap between them at most 1.5 balloon gaps), the group centred in the area
+    mx = min((x1 - x0 - c0 - c1) / 3.0, 1.5 * GAP_X)
+    my = min((y1 - y0 - r0 - r1) / 3.0, 1.5 * GAP_Y)
+    gx, gy = (x1 - x0 - c0 - c1 - mx) / 2.0, (y1 - y0 - r0 - r1 - my) / 2.0
+    cols = (x0 + gx + c0 / 2, x0 + gx + mx + c0 + c1 / 2)
+    rows = (y1 - gy - r0 / 2, y1 - gy - my - r0 - r1 / 2)
     out = {}
     for name, d, xd, (col, row) in VIEWS[:3]:
         w, h = _view_extent(shape, d, xd)
         out[name] = (cols[col], rows[row], w * scale, h * scale, scale)
     # the isometric view: the free cell right of the top view and above the right view
-    ix0, iy0 = x0 + 1.5 * gx + c0, y1 - 1.5 * gy - r0
+    ix0, iy0 = x0 + gx + 0.5 * mx + c0, y1 - gy - 0.5 * my - r0
     cw, ch = x1 - ix0 - 4.0, y1 - iy0 - 4.0 - CAPTION_FONT * 2
     iw, ih = _iso_extent(shape)
     iso = next((s for s in STANDARD_SCALES if s * iw <= cw and s * ih <= ch), STANDARD_SCALES[-1])
@@ -807,21 +810,20 @@ def _add_notes(doc, page, group, colors: dict) -> None:
     """The band left of the title block: verdict colours, how to read a balloon, the scan and its alignment."""
     x0, y0, x1, y1 = NOTES_AREA
     rms = "n/a" if math.isnan(group.AlignmentRms) else f"{group.AlignmentRms * 1000:.1f} \u00b5m"
-    lines = ["Balloon: id  actual  deviation  nominal+tolerance  mark (mm, \u00b0)",
-             "U: expanded measurement uncertainty (k = 2); undecided: a limit lies within U of the actual "
-             "(ISO 14253-1)",
+    lines = ["Balloon: id, actual, deviation, nominal and tolerance, verdict mark (mm, \u00b0)",
+             "U: expanded measurement uncertainty (k = 2); undecided: a limit within U of the actual",
              f"Scan: {group.Points} points, alignment RMS {rms}"
              + (f"; {len(group.Warnings)} warning(s) in the report" if len(group.Warnings) else "")]
     size = 2.6
-    for i, line in enumerate(lines):
-        line = fit_text(line, x1 - x0, size)
-        w = text_width(line, size)
+    for i, line in enumerate(lines):  # TechDraw centres an annotation on X: its width estimated generously
+        line = fit_text(line, (x1 - x0) / 1.15, size)
+        w = 1.15 * text_width(line, size)
         note = _text(doc, page, "VoxInspectNote", [line], x0 + w / 2, y1 - 9.0 - i * 5.0, (0.15, 0.15, 0.15), size)
         note.Label = f"Note {i + 1}"
     x = x0
     for verdict in document.VERDICTS:
         label = f"\u25A0 {verdict}"
-        w = text_width(label, 3.2)
+        w = 1.15 * text_width(label, 3.2)
         note = _text(doc, page, "VoxInspectLegend", [label], x + w / 2, y1 - 3.0, ink(colors[verdict]), 3.2)
         note.Label = f"Legend {verdict}"
         x += w + 6.0

@@ -1,5 +1,7 @@
-"""Drawing: pick a result group and the output files; builds the annotated TechDraw page (views, balloons coloured
-by verdict, results table) and exports it to PDF and SVG (``api.export_drawing``)."""
+"""Drawing: pick a result group and the output files; builds the annotated TechDraw page (views at a standard
+scale, balloons with actual / deviation / tolerance coloured by verdict, the results table, the title block) and
+exports it to PDF and SVG (``api.export_drawing``). Laid out for FreeCAD's default task-panel width: labels above
+their fields, narrow "…" buttons, the outcome (scale, balloons, files) shown under the fields."""
 
 from __future__ import annotations
 
@@ -7,7 +9,7 @@ from pathlib import Path
 
 from PySide import QtGui
 
-from freecad_voxinspect.workbench.app import document
+from freecad_voxinspect.workbench.app import document, drawing
 from freecad_voxinspect.workbench.gui import panels
 
 
@@ -18,25 +20,35 @@ class DrawingPanel:
         self.doc = panels.active_document()
         self.form = QtGui.QWidget()
         self.form.setWindowTitle("Drawing")
-        layout = QtGui.QFormLayout(self.form)
+        layout = QtGui.QVBoxLayout(self.form)
         self.group = QtGui.QComboBox()
+        panels.narrow(self.group)
         groups = document.result_groups(self.doc) if self.doc else []
         panels.fill_combo(self.group, groups, groups[-1] if groups else None)
-        layout.addRow("Results", self.group)
+        layout.addWidget(QtGui.QLabel("Results (cavity)"))
+        layout.addWidget(self.group)
         base = Path(self.doc.FileName).with_suffix("") if (self.doc and self.doc.FileName) else Path.home() / "inspection"
         self.pdf = QtGui.QLineEdit(str(base) + "_drawing.pdf")
         self.svg = QtGui.QLineEdit(str(base) + "_drawing.svg")
-        for label, edit, filt in (("PDF", self.pdf, "PDF (*.pdf)"), ("SVG", self.svg, "SVG (*.svg)")):
+        for label, edit, filt in (("PDF file", self.pdf, "PDF (*.pdf)"), ("SVG file (optional)", self.svg, "SVG (*.svg)")):
+            edit.setMinimumWidth(80)
+            layout.addWidget(QtGui.QLabel(label))
             w = QtGui.QWidget()
             row = QtGui.QHBoxLayout(w)
             row.setContentsMargins(0, 0, 0, 0)
-            row.addWidget(edit)
+            row.addWidget(edit, 1)
             b = QtGui.QPushButton("…")
+            b.setToolTip(f"Choose the {label.split()[0]} file")
+            b.setMaximumWidth(32)
             b.clicked.connect(lambda checked=False, e=edit, f=filt: panels.browse(self.form, e, "Export", f, save=True))
             row.addWidget(b)
-            layout.addRow(label, w)
+            layout.addWidget(w)
+        self.outcome = QtGui.QLabel("" if groups else "No results in this document: run Inspect first.")
+        self.outcome.setWordWrap(True)
+        layout.addWidget(self.outcome)
         self.progress = panels.ProgressBox()
-        layout.addRow(self.progress)
+        layout.addWidget(self.progress)
+        layout.addStretch(1)
         self.page = None
 
     def export(self):
@@ -44,12 +56,15 @@ class DrawingPanel:
         from freecad_voxinspect.workbench.app import api
 
         group = panels.combo_object(self.group, self.doc)
+        pdf, svg = self.pdf.text().strip(), self.svg.text().strip() or None
 
         def work(progress):
-            progress(0.2, "building the page")
-            return api.export_drawing(self.doc, self.pdf.text().strip(), self.svg.text().strip() or None, group=group)
+            progress(0.2, "building the drawing")
+            return api.export_drawing(self.doc, pdf, svg, group=group)
 
         self.page = self.progress.run(work, "Drawing")
+        if self.page is not None:
+            self.outcome.setText(describe(self.page, pdf, svg))
         return self.page
 
     def accept(self):
@@ -61,3 +76,11 @@ class DrawingPanel:
     def reject(self):
         panels.close_panel()
         return True
+
+
+def describe(page, pdf: str, svg: str | None) -> str:
+    """``A3, scale 1:10, 14 balloons → /x/y_drawing.pdf, …svg``."""
+    scale = getattr(page, "VoxInspectScale", 0.0)
+    balloons = sum(1 for v in page.Views if v.TypeId == "TechDraw::DrawViewBalloon")
+    files = ", ".join(Path(p).name for p in (pdf, svg) if p)
+    return f"A3, scale {drawing.scale_text(scale) if scale else '?'}, {balloons} balloons \u2192 {files}"
