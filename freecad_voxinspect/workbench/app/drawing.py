@@ -55,6 +55,7 @@ STANDARD_SCALES = (50.0, 20.0, 10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0
 GAP_X, GAP_Y = 26.0, 17.0  # page mm left for balloons around and between the views (three gaps each way)
 BALLOON_FONT = 2.5  # mm
 CAPTION_FONT = 3.5
+CAPTION_GAP = 4.8  # mm from a view's lower edge to its caption's centre
 #: results table columns: header, width (mm)
 TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 26.0), ("Nominal", 13.0), ("Tolerance", 20.0), ("Actual", 14.0),
                  ("Deviation", 14.0), ("U (k=2)", 12.0), ("Verdict", 19.0), ("Feature", 17.0))
@@ -529,20 +530,39 @@ def place_balloons(items: list, obstacles: list, area: tuple) -> list:
                 end = _leader_end(anchor, box)
                 cost = math.hypot(end[0] - anchor[0], end[1] - anchor[1])
                 cost += 40.0 * sum(_segments_cross(anchor, end, a, e) for _, (a, e) in placed)
-                cost += 40.0 * sum(_segment_hits_box(anchor, end, b) for b, _ in placed)
+                cost += 150.0 * sum(_segment_hits_box(anchor, end, b) for b, _ in placed)
+                cost += 150.0 * sum(_segment_hits_box(a, e, box) for _, (a, e) in placed)  # over an older leader
                 cost += 15.0 * sum(_segment_hits_box(anchor, end, o) for o in obstacles if o is not rect)
                 if best is None or cost < best[0]:
                     best = (cost, box, end)
-            if best is not None and best[0] < dist + 40.0:
+            if best is not None and best[0] < dist + 35.0:
                 break  # a clean place at this distance: farther rings only lengthen the leader
-        if best is None:
-            box = (anchor[0] + 3.0, anchor[1] + 3.0, anchor[0] + 3.0 + w, anchor[1] + 3.0 + h)
+        if best is None:  # nothing free around the view: the free place in the whole area nearest the anchor
+            free = _nearest_free(anchor, w, h, obstacles, [b for b, _ in placed], area)
+            box = free or (anchor[0] + 3.0, anchor[1] + 3.0, anchor[0] + 3.0 + w, anchor[1] + 3.0 + h)
             placed.append((box, (anchor, _leader_end(anchor, box))))
             out.append((box, False))
         else:
             placed.append((best[1], (anchor, best[2])))
             out.append((best[1], True))
     return out
+
+
+def _nearest_free(anchor, w: float, h: float, obstacles: list, boxes: list, area: tuple, step: float = 3.0):
+    """The box of size ``w × h`` inside ``area`` clear of ``obstacles`` and ``boxes`` nearest ``anchor``, or None."""
+    best = None
+    nx, ny = int((area[2] - area[0] - w) / step), int((area[3] - area[1] - h) / step)
+    for i in range(nx + 1):
+        for j in range(ny + 1):
+            x0, y0 = area[0] + i * step, area[1] + j * step
+            box = (x0, y0, x0 + w, y0 + h)
+            d = math.hypot(x0 + w / 2 - anchor[0], y0 + h / 2 - anchor[1])
+            if best is not None and d >= best[0]:
+                continue
+            if any(_overlap(box, o, 1.0) for o in obstacles) or any(_overlap(box, o, 1.5) for o in boxes):
+                continue
+            best = (d, box)
+    return None if best is None else best[1]
 
 
 def balloon_size(text: str, size: float = BALLOON_FONT) -> tuple:
@@ -599,8 +619,8 @@ def build_page(doc, group=None, *, colors: dict | None = None):
             view.X, view.Y = cx, cy
             views.append(view)
             caption = name if s == scale else f"{name} ({scale_text(s)})"
-            note = _text(doc, page, f"VoxInspectCaption{name}", [caption], cx, cy - h / 2 - 3.5, (0.0, 0.0, 0.0),
-                         CAPTION_FONT)
+            note = _text(doc, page, f"VoxInspectCaption{name}", [caption], cx, cy - h / 2 - CAPTION_GAP,
+                         (0.0, 0.0, 0.0), CAPTION_FONT)
             note.Label = f"Caption {name}"
         doc.recompute()
         wait_for_geometry(views)
@@ -650,7 +670,8 @@ def _obstacles(layout: dict) -> list:
     for name, (cx, cy, w, h, _) in layout.items():
         out.append((cx - w / 2 - 1.0, cy - h / 2 - 1.0, cx + w / 2 + 1.0, cy + h / 2 + 1.0))
         tw = text_width(name + " (1:100)", CAPTION_FONT)
-        out.append((cx - tw / 2, cy - h / 2 - 3.5 - CAPTION_FONT, cx + tw / 2, cy - h / 2 - 3.5 + CAPTION_FONT))
+        cap = cy - h / 2 - CAPTION_GAP
+        out.append((cx - tw / 2, cap - CAPTION_FONT, cx + tw / 2, cap + CAPTION_FONT))
     return out
 
 
@@ -666,17 +687,18 @@ def _balloon_boxes(shape, plan: list, scale: float) -> tuple:
 
 
 def _choose_layout(shape, plan: list) -> tuple:
-    """The scale (:func:`choose_scale`, one step smaller while balloons find no free place, at most two steps)
-    and the balloons' page boxes."""
+    """The scale (:func:`choose_scale`, one step smaller while balloons find no free place around their view, at
+    most two steps: the one with the fewest such balloons) and the balloons' page boxes."""
     first = STANDARD_SCALES.index(choose_scale(shape))
     best = None
     for i in range(first, min(first + 3, len(STANDARD_SCALES))):
         boxes = _balloon_boxes(shape, plan, STANDARD_SCALES[i])
-        if best is None:
-            best = (STANDARD_SCALES[i], boxes)
-        if all(clean for _, clean in boxes):
-            return STANDARD_SCALES[i], boxes
-    return best
+        unclean = sum(not clean for _, clean in boxes)
+        if best is None or unclean < best[0]:
+            best = (unclean, STANDARD_SCALES[i], boxes)
+        if not unclean:
+            break
+    return best[1], best[2]
 
 
 def _add_balloons(doc, page, views: list, layout: dict, plan: list, boxes: list) -> list:

@@ -30,7 +30,8 @@ class DrawingPanel:
         base = Path(self.doc.FileName).with_suffix("") if (self.doc and self.doc.FileName) else Path.home() / "inspection"
         self.pdf = QtGui.QLineEdit(str(base) + "_drawing.pdf")
         self.svg = QtGui.QLineEdit(str(base) + "_drawing.svg")
-        for label, edit, filt in (("PDF file", self.pdf, "PDF (*.pdf)"), ("SVG file (optional)", self.svg, "SVG (*.svg)")):
+        fields = (("PDF file", self.pdf, "PDF (*.pdf)"), ("SVG file (optional)", self.svg, "SVG (*.svg)"))
+        for label, edit, filt in fields:
             edit.setMinimumWidth(80)
             layout.addWidget(QtGui.QLabel(label))
             w = QtGui.QWidget()
