@@ -173,11 +173,13 @@ class _FaceObserver:
         self.last: list = []
 
     def addSelection(self, doc, obj, sub, pnt):  # noqa: N802 (FreeCAD's name)
-        if sub and str(sub).startswith("Face") and not self.table.selecting and not self.table.signalsBlocked():
-            try:
+        if not (sub and str(sub).startswith("Face")) or self.table.selecting:
+            return
+        try:  # signalsBlocked() is the first call into Qt: it raises once the table was deleted with its panel
+            if not self.table.signalsBlocked():
                 self.last = self.table.select_rows_of_face(obj, str(sub))
-            except RuntimeError:  # the table was deleted with its panel
-                pass
+        except RuntimeError:
+            pass
 
 
 class InspectPanel:
