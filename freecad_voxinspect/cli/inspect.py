@@ -12,6 +12,7 @@ from freecad_voxinspect.common import options
 from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.common.outputs import atomic_write, check_outputs, csv_text, write_text
 from freecad_voxinspect.common.progress import cli_progress
+from freecad_voxinspect.common.vocabulary import INSTRUMENT_U
 
 CSV_COLUMNS = ("id", "characteristic", "features", "nominal", "lower", "upper", "value", "uncertainty", "verdict",
                "reason", "points_used")
@@ -26,8 +27,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=options.seed, default=0, help="seed of every random sampling")
     p.add_argument("--scan-units", choices=("auto", "mm", "m"), default="auto",
                    help="units of the scan; auto detects a scan in metres and converts it (reported)")
-    p.add_argument("--instrument-u", type=options.finite_float(0, 10), default=0.0039,
-                   help="instrument uncertainty term in mm (default 0.0039, the thesis' laser)")
+    p.add_argument("--instrument-u", type=options.finite_float(0, 10), default=INSTRUMENT_U,
+                   help=f"instrument uncertainty term in mm (default {INSTRUMENT_U:g}, the thesis' laser)")
     p.add_argument("--edge-margin", type=options.finite_float(0, 100), default=0.15,
                    help="points closer to a face edge are ignored (mm)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from freecad_voxinspect.common.vocabulary import ALIASES as _PLAN_ALIASES
+from freecad_voxinspect.common.vocabulary import CHARACTERISTICS, LOOSE_ALIASES, normalise_kind
 from freecad_voxinspect.measure.bonus import with_material_condition
 from freecad_voxinspect.measure.distance import distance
 from freecad_voxinspect.measure.extended import dispatch as dispatch_extended
@@ -30,13 +32,10 @@ from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U
 
 __all__ = ["FacePoints", "Measurement", "measure_characteristic", "KINDS", "INSTRUMENT_U"]
 
-KINDS = ("distance", "diameter", "radius", "angle", "flatness", "straightness", "roundness", "cylindricity",
-         "parallelism", "perpendicularity", "angularity", "position", "concentricity", "coaxiality",
-         "circular_runout", "total_runout", "surface_profile", "symmetry", "line_profile")
-
-ALIASES = {"circularity": "roundness", "planarity": "flatness", "thickness": "distance", "length": "distance",
-           "runout": "circular_runout", "coaxial": "coaxiality", "profile": "surface_profile",
-           "profile_of_a_surface": "surface_profile", "profile_of_a_line": "line_profile"}
+#: every kind a characteristic may have (the plan's, :mod:`freecad_voxinspect.common.vocabulary`); other
+#: spellings — "circularity", "coaxiality", "profile", … — are folded onto them by :data:`ALIASES`
+KINDS = CHARACTERISTICS
+ALIASES = {**_PLAN_ALIASES, **LOOSE_ALIASES}
 
 UNSUPPORTED = ()
 
@@ -45,8 +44,7 @@ _KIND_OF_FACE = {"diameter": "cylinder", "radius": "cylinder", "roundness": "cyl
 
 
 def _normalise(kind: str) -> str:
-    k = str(kind).strip().lower().replace("-", "_").replace(" ", "_")
-    return ALIASES.get(k, k)
+    return normalise_kind(kind, loose=True)
 
 
 def measure_characteristic(kind: str, features: list, datums: dict, nominal: float | None,
@@ -105,10 +103,10 @@ def _measure(kind: str, features: list, datums: dict, nominal: float | None, rng
         return position(first, dats, instrument)
     if k == "surface_profile":
         return profile(first, dats, instrument)
-    # concentricity / coaxiality / runout: relative to a datum cylinder (or a second feature)
+    # concentricity (= coaxiality) / runout: relative to a datum cylinder (or a second feature)
     ref = dats[0] if dats else (features[1] if len(features) > 1 else None)
     if ref is None:
         return not_measured(f"{k} of {first.name} needs a datum axis")
-    if k in ("concentricity", "coaxiality"):
+    if k == "concentricity":  # ISO 1101 ◎: concentricity and coaxiality (an alias) alike
         return coaxiality(first, ref, instrument)
     return runout(first, ref, total=(k == "total_runout"), instrument=instrument)

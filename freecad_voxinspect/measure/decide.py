@@ -21,6 +21,8 @@ measured and accepted (an unmeasured characteristic must not hide behind an acce
 characteristics are all unmeasured is "not measured". "info" is ignored there (it decides nothing): a face
 whose characteristics are all "info" is "info" (shown neutral). :func:`count_verdicts` counts each verdict
 of the vocabulary :data:`VERDICTS` separately (an "info" is never counted as an accept).
+
+The verdict words and their order are defined in :mod:`freecad_voxinspect.common.vocabulary` (re-exported here).
 """
 
 from __future__ import annotations
@@ -29,14 +31,16 @@ import math
 from typing import Iterable
 
 from freecad_voxinspect.common.errors import InputError
-
-ACCEPT, REJECT, UNDECIDED, NOT_MEASURED, INFO = "accept", "reject", "undecided", "not measured", "info"
-#: the verdict vocabulary, in the order reports list it
-VERDICTS = (ACCEPT, REJECT, UNDECIDED, NOT_MEASURED, INFO)
-#: colouring order of :func:`worst_verdict`; INFO ranks below everything (it only shows when alone)
-SEVERITY = {INFO: -1, ACCEPT: 0, NOT_MEASURED: 1, UNDECIDED: 2, REJECT: 3}
-#: verdicts that carry a conformance decision (info and not measured do not)
-DECIDED = (ACCEPT, REJECT, UNDECIDED)
+from freecad_voxinspect.common.vocabulary import (  # noqa: F401  (the verdict words, defined once, re-exported)
+    ACCEPT,
+    DECIDED,
+    INFO,
+    NOT_MEASURED,
+    REJECT,
+    SEVERITY,
+    UNDECIDED,
+    VERDICTS,
+)
 
 
 def _finite(x, name: str) -> float | None:

@@ -22,8 +22,7 @@ from __future__ import annotations
 
 import math
 
-INSTRUMENT_U = 0.0039
-"""Default instrument term: expanded uncertainty (k = 2) of the laser, mm."""
+from freecad_voxinspect.common.vocabulary import INSTRUMENT_U  # noqa: F401  (the default, defined once there)
 
 K = 2.0
 

@@ -342,11 +342,18 @@ def _load_cad_and_plan(cad: Path, plan: Path | None) -> tuple:
 
 
 def _plan_characteristics(the_plan) -> list:
-    """Plan characteristics as dicts (used when no cavity could be inspected); [] without a plan."""
+    """Plan characteristics as dicts (used when no cavity could be inspected); [] without a plan. They carry
+    the absolute limits of the one rule (results.py: a basic / reference dimension has none)."""
     if the_plan is None:
         return []
-    return [dict(id=c.id, characteristic=c.characteristic, features=list(c.features), nominal=c.nominal,
-                 lower=c.lower, upper=c.upper) for c in the_plan.characteristics]
+    from freecad_voxinspect.results import CharacteristicResult
+
+    out = []
+    for c in the_plan.characteristics:
+        r = CharacteristicResult.from_characteristic(c)
+        out.append(dict(id=c.id, characteristic=c.characteristic, features=list(c.features), nominal=c.nominal,
+                        lower=c.lower, upper=c.upper, lower_limit=r.lower_limit, upper_limit=r.upper_limit))
+    return out
 
 
 def _plan_qif_document(the_plan, nominal):

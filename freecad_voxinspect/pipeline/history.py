@@ -19,13 +19,14 @@ from pathlib import Path
 from typing import Sequence
 
 from freecad_voxinspect.common.errors import InputError
-from freecad_voxinspect.plan.model import GEOMETRIC
+from freecad_voxinspect.common.vocabulary import GEOMETRIC, VERDICT_MARKS
+from freecad_voxinspect.results import limits_text
 
 SCHEMA_VERSION = 2  # 2: campaign.fingerprint (an identical rerun is not recorded twice)
 #: seconds to wait for a database another process holds locked before saying so (bounded, never a hang)
 LOCK_TIMEOUT = 10.0
 DEFAULT_DB_NAME = "voxinspect.sqlite"
-MARKS = {"accept": "✓", "reject": "✗", "undecided": "?", "not measured": "–", "info": "ℹ"}
+MARKS = VERDICT_MARKS  # ✓ ✗ ? – ℹ
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS campaign (
@@ -302,12 +303,7 @@ def format_trend(rows: Sequence[TrendRow]) -> str:
     name_w = max(len("cavity"), *(len(name_of(r.mould, r.cavity)) for r in rows)) + 2
     for cid_, group in chars.items():
         latest = max(group, key=lambda r: (r.date, r.campaign))
-        if latest.kind in GEOMETRIC or latest.lower_limit is None:
-            limits = f"≤ {_v(latest.upper_limit)}"
-        elif latest.upper_limit is None:
-            limits = f"≥ {_v(latest.lower_limit)}"
-        else:
-            limits = f"[{_v(latest.lower_limit)}, {_v(latest.upper_limit)}]"
+        limits = limits_text(latest.lower_limit, latest.upper_limit, zone=latest.kind in GEOMETRIC)
         out.append("")
         out.append(f"characteristic {cid_} ({latest.kind}) limits {limits}")
         head = f"  {'cavity':<{name_w}}" + "".join(f"{'C' + str(i + 1):>{width}}" for i in range(len(campaigns)))

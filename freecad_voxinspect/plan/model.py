@@ -26,43 +26,24 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 from freecad_voxinspect.common.errors import InputError
-
-DIMENSIONS = ("distance", "diameter", "radius", "angle")
-GEOMETRIC = ("flatness", "straightness", "roundness", "cylindricity", "parallelism", "perpendicularity",
-             "angularity", "position", "concentricity", "symmetry", "circular_runout", "total_runout",
-             "line_profile", "surface_profile")
-CHARACTERISTICS = DIMENSIONS + GEOMETRIC
-FORM = ("flatness", "straightness", "roundness", "cylindricity")
-
-#: Other spellings (AP242 dimension kinds, OCCT/QIF names, ISO words) → our characteristic names.
-#: AP242 ``linear distance``/``curved distance``/sizes such as ``thickness``, ``length``, ``width`` are
-#: distances; ``spherical diameter``/``toroidal … diameter`` are diameters (radius likewise), the kind
-#: kept as a modifier by the reader; angular location/size are angles.
-ALIASES = {
-    "linear": "distance", "size": "distance", "length": "distance", "width": "distance", "height": "distance",
-    "depth": "distance", "thickness": "distance", "location": "distance", "linear_distance": "distance",
-    "distance_between": "distance", "curved_distance": "distance", "curve_length": "distance",
-    "diam": "diameter", "dia": "diameter", "spherical_diameter": "diameter", "rad": "radius",
-    "spherical_radius": "radius", "angular": "angle", "angular_location": "angle", "angular_size": "angle",
-    "circularity": "roundness", "circularityorroundness": "roundness", "parallel": "parallelism",
-    "perpendicular": "perpendicularity", "coaxiality": "concentricity", "runout": "circular_runout",
-    "circularrunout": "circular_runout", "totalrunout": "total_runout", "profile_of_line": "line_profile",
-    "profileofline": "line_profile", "profile_of_surface": "surface_profile",
-    "profileofsurface": "surface_profile", "lineprofile": "line_profile", "surfaceprofile": "surface_profile",
-}
+from freecad_voxinspect.common.vocabulary import (  # noqa: F401  (defined once there, re-exported)
+    ALIASES,
+    CHARACTERISTICS,
+    DIMENSIONS,
+    FORM,
+    GEOMETRIC,
+    is_geometric,
+    normalise_kind,
+)
+from freecad_voxinspect.results import absolute_limits as _limits
+from freecad_voxinspect.results import is_informational
 
 _FACE = re.compile(r"^Face([1-9][0-9]*)$")
 
 
 def normalise_characteristic(name: str) -> str:
     """Our name for ``name`` (case, spaces and aliases folded); unknown names are returned folded."""
-    key = re.sub(r"[\s\-]+", "_", str(name).strip().lower())
-    return ALIASES.get(key, ALIASES.get(key.replace("_", ""), key))
-
-
-def is_geometric(characteristic: str) -> bool:
-    """True for a geometric tolerance (a zone width), False for a dimension."""
-    return characteristic in GEOMETRIC
+    return normalise_kind(name)
 
 
 def is_face_name(name: str) -> bool:
@@ -170,9 +151,7 @@ class Characteristic:
     def informational(self) -> bool:
         """True when there is nothing to decide: a basic (theoretically exact) or reference dimension, or a
         dimension without any deviation. Its measured value is reported with the verdict "info"."""
-        if self.is_geometric:
-            return False
-        return self.basic or "reference" in self.modifiers or (self.lower is None and self.upper is None)
+        return is_informational(self.characteristic, self.lower, self.upper, self.basic, self.modifiers)
 
     def to_dict(self) -> dict:
         """The ``plan.json`` entry."""
@@ -205,13 +184,11 @@ def _sides(value) -> tuple:
 
 
 def absolute_limits(ch: Characteristic) -> tuple:
-    """``(lo, hi)`` in absolute terms: nominal + deviations for a dimension (±inf where a side is open; a basic
-    dimension has no limits: ``(-inf, inf)``), ``(0, zone width)`` for a geometric tolerance."""
-    if ch.is_geometric:
-        return 0.0, float(ch.upper)
-    lo = ch.nominal + ch.lower if ch.lower is not None else -math.inf
-    hi = ch.nominal + ch.upper if ch.upper is not None else math.inf
-    return lo, hi
+    """``(lo, hi)`` in absolute terms: nominal + deviations for a dimension (±inf where a side is open),
+    ``(0, zone width)`` for a geometric tolerance, ``(-inf, inf)`` for a basic / reference dimension (no limits
+    of its own, whatever deviations it carries: see :func:`freecad_voxinspect.results.absolute_limits`, the rule)."""
+    lo, hi = _limits(ch.characteristic, ch.nominal, ch.lower, ch.upper, informational=ch.informational)
+    return (-math.inf if lo is None else lo), (math.inf if hi is None else hi)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from matplotlib.colors import ListedColormap, TwoSlopeNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from freecad_voxinspect.common.outputs import display_text  # noqa: E402
+from freecad_voxinspect.common.vocabulary import DECIDED  # noqa: E402
 from freecad_voxinspect.report.summary import VERDICTS, Summary  # noqa: E402
 
 COLOURS = {"accept": "#2e9e44", "reject": "#d62728", "undecided": "#ff9800", "not measured": "#9e9e9e",
@@ -218,8 +219,8 @@ def histogram_figures(summary: Summary, per_page: int = 12) -> Iterator[Figure]:
     ax = fig.add_subplot(1, 1, 1)
     if ms:
         bins = np.linspace(-2.0, 2.0, 41)
-        data = [[max(-2.0, min(2.0, m.band_position)) for m in ms if m.verdict == v] for v in VERDICTS[:3]]
-        ax.hist(data, bins=bins, stacked=True, color=[COLOURS[v] for v in VERDICTS[:3]], label=VERDICTS[:3])
+        data = [[max(-2.0, min(2.0, m.band_position)) for m in ms if m.verdict == v] for v in DECIDED]
+        ax.hist(data, bins=bins, stacked=True, color=[COLOURS[v] for v in DECIDED], label=DECIDED)
         ax.axvline(-1, color="black", ls="--", lw=1)
         ax.axvline(1, color="black", ls="--", lw=1)
         ax.legend(fontsize=9)

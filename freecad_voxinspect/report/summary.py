@@ -10,9 +10,9 @@ stopped it). Output is plain frozen data:
 - per cavity (:class:`CavityStats`): failures, worst characteristic and a rank (1 = best);
 - the "further decision" (orange, undecided) list.
 
-Conventions (as :func:`freecad_voxinspect.plan.absolute_limits`): limits are ``nominal + lower`` /
-``nominal + upper`` (None where a side is open); a geometric tolerance (flatness, position, …) is the
-zone ``[0, upper]``, treated as one-sided in the statistics (no Cp, Cpk = (zone − mean)/3s, no
+Conventions (:mod:`freecad_voxinspect.results`, the one rule): limits are the results' own ``lower_limit`` /
+``upper_limit`` (else ``nominal + lower`` / ``nominal + upper``; None where a side is open; none for a basic or
+reference dimension); a geometric tolerance (flatness, position, …) is the zone ``[0, upper]``, treated as one-sided in the statistics (no Cp, Cpk = (zone − mean)/3s, no
 direction). The *band position* ``t`` of a value is ``(value - middle) / half-width`` for two-sided limits
 (±1 at the limits) and ``value / zone`` for a zone (1 at the limit); ``|t|`` is the severity of "worst".
 """
@@ -25,9 +25,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from freecad_voxinspect.measure.decide import SEVERITY as _VERDICT_RANK  # info ranks below accept
-from freecad_voxinspect.measure.decide import VERDICTS  # accept, reject, undecided, not measured, info (never an accept)
-from freecad_voxinspect.plan.model import GEOMETRIC as _PLAN_GEOMETRIC
+from freecad_voxinspect.common.vocabulary import GEOMETRIC as _PLAN_GEOMETRIC
+from freecad_voxinspect.common.vocabulary import SEVERITY as _VERDICT_RANK  # info ranks below accept
+from freecad_voxinspect.common.vocabulary import VERDICTS  # accept, reject, undecided, not measured, info (never an accept)
+from freecad_voxinspect.results import absolute_limits as _absolute_limits
+from freecad_voxinspect.results import entry_limits, limits_text
 
 GEOMETRIC = frozenset(_PLAN_GEOMETRIC)
 CSV_HEADER = ("cavity", "characteristic", "value", "lower_limit", "upper_limit", "verdict", "uncertainty", "reason")
@@ -230,12 +232,11 @@ def band_position(value: float | None, lower: float | None, upper: float | None,
     return None
 
 
-def absolute_limits(kind: str, nominal: float | None, lower: float | None, upper: float | None) -> tuple:
-    """(lower_limit, upper_limit) in absolute terms, None for an open side; a geometric zone is (0, upper)."""
-    nom = nominal or 0.0
-    if kind in GEOMETRIC:
-        return 0.0, (None if upper is None else float(upper))
-    return (None if lower is None else nom + lower), (None if upper is None else nom + upper)
+def absolute_limits(kind: str, nominal: float | None, lower: float | None, upper: float | None,
+                    informational: bool = False) -> tuple:
+    """(lower_limit, upper_limit) in absolute terms, None for an open side; a geometric zone is (0, upper); a
+    basic / reference dimension (``informational``) has none (the rule: :func:`freecad_voxinspect.results.absolute_limits`)."""
+    return _absolute_limits(kind, nominal, lower, upper, informational=informational)
 
 
 def _num(x) -> float | None:
@@ -276,7 +277,7 @@ def measurements_of(outcome: CavityOutcome, defs: Sequence[dict]) -> list:
         src = ch if ch is not None else d
         kind = str(src.get("characteristic", ""))
         nominal = _num(src.get("nominal"))
-        lo, hi = absolute_limits(kind, nominal, _num(src.get("lower")), _num(src.get("upper")))
+        lo, hi = entry_limits(src)  # the limits the inspection decided on (results.py)
         features = tuple(src.get("features") or ())
         if ch is None:
             reason = outcome.error or "not in the inspection results"
@@ -404,11 +405,7 @@ def _g(x: float | None, digits: int = 4) -> str:
 
 
 def _limits(lo: float | None, hi: float | None, zone: bool = False) -> str:
-    if zone or lo is None:
-        return f"≤ {_g(hi)}"
-    if hi is None:
-        return f"≥ {_g(lo)}"
-    return f"[{_g(lo)}, {_g(hi)}]"
+    return limits_text(lo, hi, zone)
 
 
 def cavity_table(summary: Summary) -> tuple:
