@@ -31,6 +31,9 @@ def test_inspect_cli_writes_the_contract(tmp_path, part_shape, part_scan):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
+    from freecad_voxinspect.results import InspectionResult
+
+    assert InspectionResult.from_json(out.read_text()).dumps() == out.read_text()  # typed results: byte for byte
     assert {"part", "scan", "points", "alignment", "clusters", "characteristics", "timings"} <= set(doc)
     assert np.asarray(doc["alignment"]["matrix"]).shape == (4, 4) and doc["alignment"]["rms"] < 0.01
     assert all("face" in c for c in doc["clusters"])
