@@ -184,3 +184,13 @@ def test_limits_text_and_vocabulary():
         assert _normalise(name) == normalise_characteristic(name) == normalise_kind(name)
     assert normalise_characteristic("coaxiality") == "concentricity"
     assert _normalise("profile") == "surface_profile" and normalise_characteristic("profile") == "profile"
+
+
+def test_module_examples():
+    import doctest
+
+    from freecad_voxinspect import results
+    from freecad_voxinspect.common import vocabulary
+
+    for mod in (vocabulary, results):
+        assert doctest.testmod(mod).failed == 0, mod.__name__
