@@ -12,9 +12,10 @@ stopped it). Output is plain frozen data:
 
 Conventions (:mod:`freecad_voxinspect.results`, the one rule): limits are the results' own ``lower_limit`` /
 ``upper_limit`` (else ``nominal + lower`` / ``nominal + upper``; None where a side is open; none for a basic or
-reference dimension); a geometric tolerance (flatness, position, …) is the zone ``[0, upper]``, treated as one-sided in the statistics (no Cp, Cpk = (zone − mean)/3s, no
-direction). The *band position* ``t`` of a value is ``(value - middle) / half-width`` for two-sided limits
-(±1 at the limits) and ``value / zone`` for a zone (1 at the limit); ``|t|`` is the severity of "worst".
+reference dimension); a geometric tolerance (flatness, position, …) is the zone ``[0, upper]``, treated as
+one-sided in the statistics (no Cp, Cpk = (zone − mean)/3s, no direction). The *band position* ``t`` of a
+value is ``(value - middle) / half-width`` for two-sided limits (±1 at the limits) and ``value / zone`` for a
+zone (1 at the limit); ``|t|`` is the severity of "worst".
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Iterable, Sequence
 
 from freecad_voxinspect.common.vocabulary import GEOMETRIC as _PLAN_GEOMETRIC
 from freecad_voxinspect.common.vocabulary import SEVERITY as _VERDICT_RANK  # info ranks below accept
-from freecad_voxinspect.common.vocabulary import VERDICTS  # accept, reject, undecided, not measured, info (never an accept)
+from freecad_voxinspect.common.vocabulary import VERDICTS  # accept reject undecided "not measured" info
 from freecad_voxinspect.results import absolute_limits as _absolute_limits
 from freecad_voxinspect.results import entry_limits, limits_text
 
@@ -235,7 +236,8 @@ def band_position(value: float | None, lower: float | None, upper: float | None,
 def absolute_limits(kind: str, nominal: float | None, lower: float | None, upper: float | None,
                     informational: bool = False) -> tuple:
     """(lower_limit, upper_limit) in absolute terms, None for an open side; a geometric zone is (0, upper); a
-    basic / reference dimension (``informational``) has none (the rule: :func:`freecad_voxinspect.results.absolute_limits`)."""
+    basic / reference dimension (``informational``) has none (the rule:
+    :func:`freecad_voxinspect.results.absolute_limits`)."""
     return _absolute_limits(kind, nominal, lower, upper, informational=informational)
 
 
