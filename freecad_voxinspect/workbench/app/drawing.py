@@ -27,7 +27,7 @@ import FreeCAD
 
 from freecad_voxinspect.common.errors import VoxInspectError
 from freecad_voxinspect.plan.model import is_geometric, is_face_name, normalise_characteristic
-from freecad_voxinspect.workbench.app import document, preferences, transaction
+from freecad_voxinspect.workbench.app import document, labels, preferences, transaction
 
 #: VoxInspect's template (fields sized for the texts written into them); FreeCAD's A3 landscape as a fallback
 OWN_TEMPLATE = Path(__file__).resolve().parents[3] / "resources" / "templates" / "VoxInspect_A3_Landscape.svg"
@@ -351,11 +351,11 @@ def _geometric(ch: dict) -> bool:
 
 
 def _decimals(ch: dict) -> int:
-    return document._decimals(*document.absolute_limits(ch))
+    return labels.decimals_for(*labels.absolute_limits(ch))
 
 
 def _num(x: float, d: int) -> str:
-    return document._short(x, d).replace("-", "\u2212")
+    return labels.short_number(x, d).replace("-", "\u2212")
 
 
 def nominal_text(ch: dict) -> str:

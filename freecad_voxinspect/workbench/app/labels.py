@@ -2,20 +2,18 @@
 rule and the method values as property names. Pure Python (no FreeCAD): the result objects, the drawing and the
 GUI callouts all format a characteristic with these functions.
 
-``absolute_limits`` and ``VERDICTS`` moved here unchanged from ``document.py`` (which re-exports them).
+Limits and verdict words are not defined here: ``results.entry_limits`` and ``common.vocabulary``.
 """
 
 from __future__ import annotations
 
 import math
 
-from freecad_voxinspect.measure.decide import SEVERITY
+from freecad_voxinspect.common.vocabulary import SEVERITY, VERDICT_MARKS, VERDICTS  # noqa: F401 (VERDICTS re-exported)
 from freecad_voxinspect.measure.decide import worst_verdict as _worst
-from freecad_voxinspect.plan.model import is_geometric, normalise_characteristic
-from freecad_voxinspect.workbench.app import settings as preferences
+from freecad_voxinspect.results import entry_limits
 
-VERDICTS = preferences.VERDICTS
-SYMBOLS = {"accept": "\u2713", "reject": "\u2717", "undecided": "?", "not measured": "\u2013", "info": "\u2139"}
+SYMBOLS = VERDICT_MARKS
 WORDS = {"accept": "OK", "reject": "NOK", "undecided": "?", "not measured": "n/m", "info": "info"}
 
 
@@ -40,28 +38,22 @@ def face_verdicts(characteristics: list) -> dict:
 
 
 def absolute_limits(ch: dict) -> tuple:
-    """(lower limit, upper limit), absolute: ``nominal + lower`` / ``nominal + upper`` for a dimension (deviations,
-    as in the plan; ±inf where a side is open), ``(0, zone)`` for a geometric tolerance. Explicit
-    ``lower_limit`` / ``upper_limit`` keys win."""
-    nominal = ch.get("nominal") or 0.0
-    lo = None if ch.get("lower") is None else nominal + ch["lower"]
-    hi = None if ch.get("upper") is None else nominal + ch["upper"]
-    if is_geometric(normalise_characteristic(ch.get("characteristic") or "")) and lo is None:
-        lo = 0.0
-    lo, hi = ch.get("lower_limit", lo), ch.get("upper_limit", hi)
-    return (-math.inf if lo is None else float(lo)), (math.inf if hi is None else float(hi))
+    """(lower limit, upper limit) of a results entry, ∓inf where a side is open: the one rule,
+    :func:`freecad_voxinspect.results.entry_limits` (stored ``lower_limit`` / ``upper_limit`` win; a basic or
+    reference dimension has none)."""
+    return entry_limits(ch, infinite=True)
 
 
 def _open_below(ch: dict) -> bool:
     return ch.get("lower") is None
 
 
-def _decimals(lo: float, hi: float) -> int:
+def decimals_for(lo: float, hi: float) -> int:
     width = hi - lo if math.isfinite(hi - lo) else (hi if math.isfinite(hi) else 0.0)
     return 3 if not width else max(3, min(6, 1 - int(math.floor(math.log10(abs(width))))))
 
 
-def _short(x: float, decimals: int) -> str:
+def short_number(x: float, decimals: int) -> str:
     """A limit as written on a drawing: no trailing zeros (3.96, 10, 0.005)."""
     return f"{x:.{decimals + 1}f}".rstrip("0").rstrip(".")
 
@@ -69,14 +61,14 @@ def _short(x: float, decimals: int) -> str:
 def limits_text(ch: dict) -> str:
     """``[3.96, 4.04]``, or ``[≤ 0.05]`` for a zone with no lower limit."""
     lo, hi = absolute_limits(ch)
-    d = _decimals(lo, hi)
+    d = decimals_for(lo, hi)
     if (_open_below(ch) or not math.isfinite(lo)) and math.isfinite(hi):
-        return f"[\u2264 {_short(hi, d)}]"
+        return f"[\u2264 {short_number(hi, d)}]"
     if math.isfinite(lo) and not math.isfinite(hi):
-        return f"[\u2265 {_short(lo, d)}]"
+        return f"[\u2265 {short_number(lo, d)}]"
     if not math.isfinite(lo):
         return "[\u2013]"
-    return f"[{_short(lo, d)}, {_short(hi, d)}]"
+    return f"[{short_number(lo, d)}, {short_number(hi, d)}]"
 
 
 def value_text(ch: dict) -> str:
@@ -84,7 +76,7 @@ def value_text(ch: dict) -> str:
     value = ch.get("value")
     if value is None or not math.isfinite(float(value)):
         return "n/m"
-    return f"{float(value):.{_decimals(*absolute_limits(ch))}f}"
+    return f"{float(value):.{decimals_for(*absolute_limits(ch))}f}"
 
 
 def annotation_text(ch: dict, symbol: bool = True) -> str:

@@ -6,8 +6,7 @@ Preferences → VoxInspect) is :mod:`freecad_voxinspect.workbench.gui.preference
 
 from __future__ import annotations
 
-from freecad_voxinspect.measure.decide import VERDICTS  # the one verdict vocabulary
-from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U  # the one instrument default
+from freecad_voxinspect.common.vocabulary import INSTRUMENT_U, VERDICTS  # the one vocabulary and default
 
 PARAM_PATH = "User parameter:BaseApp/Preferences/Mod/VoxInspect"
 
