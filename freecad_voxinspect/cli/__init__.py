@@ -2,6 +2,9 @@
 
 Every subcommand module exposes ``configure(parser)`` and ``run(args) -> int``; user errors
 (:class:`VoxInspectError`) are printed as one line on stderr with exit code 2, never as a traceback.
+The CLI is an entry layer: before a command runs, :func:`register_readers` loads the FreeCAD shell's CAD readers
+(``workbench.app.shapes``, which imports FreeCAD only when a file is read), so ``--cad`` takes STEP, FCStd, BREP,
+IGES and ``builtin:`` parts as well as the core's ``.npz`` nominals.
 """
 
 from __future__ import annotations
@@ -47,8 +50,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def register_readers() -> None:
+    """Register the FreeCAD shell's CAD readers with the core (see :mod:`freecad_voxinspect.nominal.readers`)."""
+    from freecad_voxinspect.workbench.app import shapes
+
+    shapes.register_readers()  # idempotent (also done on its import)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
+    register_readers()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -18,14 +18,14 @@ CSV_COLUMNS = ("id", "characteristic", "features", "nominal", "lower", "upper", 
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cad", required=True, help="nominal part: STEP (AP242 PMI used when no --plan) or FCStd")
+    p.add_argument("--cad", required=True, help="nominal part: STEP (AP242 PMI used when no --plan), FCStd or a .npz nominal")
     p.add_argument("--scan", required=True, help="point cloud (PLY, PCD, XYZ/ASC/PTS, E57) in any pose")
     p.add_argument("--plan", help="protocol CSV/XLSX or plan.json (default: the CAD's PMI / inspection plan)")
     p.add_argument("--out", required=True, help="results.json to write")
     p.add_argument("--csv", help="also write the characteristics as CSV")
     p.add_argument("--seed", type=options.seed, default=0, help="seed of every random sampling")
-    p.add_argument("--scan-units", choices=("auto", "mm", "m"), default="auto",
-                   help="units of the scan; auto detects a scan in metres and converts it (reported)")
+    p.add_argument("--scan-units", choices=("auto", "mm", "m", "in"), default="auto",
+                   help="units of the scan (mm, m, in); auto detects a scan in metres and converts it (reported)")
     p.add_argument("--instrument-u", type=options.finite_float(0, 10), default=0.0039,
                    help="instrument uncertainty term in mm (default 0.0039, the thesis' laser)")
     p.add_argument("--edge-margin", type=options.finite_float(0, 100), default=0.15,

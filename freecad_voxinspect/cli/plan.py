@@ -54,7 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
+    from freecad_voxinspect.nominal.readers import load_nominal
     from freecad_voxinspect.common.progress import cli_progress
     from freecad_voxinspect.scanplan.plan import plan_scan, predict_scan
     from freecad_voxinspect.scanplan.program import dme_program, plan_summary, write_plan_json, write_program

@@ -11,6 +11,10 @@ Before such a file is read in this process it is therefore
   (``VOXINSPECT_CAD_TIMEOUT`` seconds, default 300): a crash, a silent exit or a timeout of the child is an
   :class:`~freecad_voxinspect.common.errors.InputError` naming the file.
 
+The FreeCAD readers (``"freecad"``: ``Part.read``, ``"fcstd"``: ``FreeCAD.openDocument``) are the shell's: it
+registers them with :func:`register_reader` when ``workbench.app.shapes`` is imported (this module never imports
+the shell; a spawned child is told which module to import). The OCP readers (``step``, ``xcaf``, ``brep``) are here.
+
 A file that passed is remembered by (path, size, modification time, reader) in this process and in the
 environment handed to worker processes, so a batch pays for the check once.
 """
@@ -38,6 +42,28 @@ _ERR = "VOXINSPECT-CAD-ERROR"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 _verified: set = set()
+
+#: the readers the FreeCAD shell registers (``workbench.app.shapes``): name -> (read(reader, path) -> faces,
+#: preload() or None, provider module imported by a spawned child)
+SHELL_READERS = ("freecad", "fcstd")
+_EXTERNAL: dict = {}
+
+
+def register_reader(name: str, read, preload=None, provider: str | None = None) -> None:
+    """Register the child-read function of ``name`` (one of :data:`SHELL_READERS`): ``read(name, path)`` returns
+    the number of faces read; ``preload()`` imports what it needs before a fork; ``provider``: the module a
+    spawned child imports to get it registered (default ``read.__module__``)."""
+    if name not in SHELL_READERS:
+        raise ValueError(f"unknown shell reader {name!r} (one of {SHELL_READERS})")
+    _EXTERNAL[name] = (read, preload, provider or read.__module__)
+
+
+def load_providers(names) -> None:
+    """Import the modules that register readers (in a spawned child)."""
+    import importlib
+
+    for name in names:
+        importlib.import_module(name)
 
 
 def _key(path: Path, reader: str) -> str:
@@ -177,6 +203,10 @@ def check_in_child(path, reader: str) -> None:
     exits without a result, reports an error or runs out of time."""
     if reader not in READERS:
         raise ValueError(f"unknown reader {reader!r}")
+    if reader in SHELL_READERS and reader not in _EXTERNAL:
+        from freecad_voxinspect.nominal.readers import missing
+
+        raise missing(path)
     p = Path(path)
     key = _key(p, reader)
     if _is_verified(key):
@@ -229,11 +259,10 @@ def _can_fork() -> bool:
 
 def _preload(reader: str) -> None:
     """Import in this process what the reader needs, so the forked child starts reading at once."""
-    if reader in ("freecad", "fcstd"):
-        from freecad_voxinspect.workbench.app import import_freecad
-
-        import_freecad()
-        import Part  # noqa: F401
+    if reader in _EXTERNAL:
+        preload = _EXTERNAL[reader][1]
+        if preload is not None:
+            preload()
     else:
         import OCP.BRepTools  # noqa: F401
         import OCP.STEPCAFControl  # noqa: F401
@@ -296,6 +325,8 @@ def _spawned_read(p: Path, reader: str, limit: float) -> tuple:
     env["PYTHONPATH"] = os.pathsep.join([package_root] + [x for x in env.get("PYTHONPATH", "").split(os.pathsep)
                                                           if x])
     cmd = [_python(), "-m", "freecad_voxinspect.common.cadguard", reader, str(p.resolve())]
+    if reader in _EXTERNAL:
+        cmd.append(_EXTERNAL[reader][2])
     try:
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 env=env, start_new_session=True)
@@ -334,21 +365,8 @@ def guard(path, reader: str, p21=None) -> None:
 # ------------------------------------------------------------------------------------------ the child
 def _read(reader: str, path: str) -> int:
     """Read ``path`` as this process's caller would; returns the number of faces."""
-    if reader in ("freecad", "fcstd"):
-        from freecad_voxinspect.workbench.app import import_freecad
-
-        FreeCAD = import_freecad()
-        import Part
-
-        if reader == "freecad":
-            return len(Part.read(path).Faces)
-        try:
-            doc = FreeCAD.openDocument(path, True)
-        except TypeError:
-            doc = FreeCAD.openDocument(path)
-        n = sum(len(o.Shape.Faces) for o in doc.Objects if o.isDerivedFrom("Part::Feature"))
-        FreeCAD.closeDocument(doc.Name)
-        return n
+    if reader in _EXTERNAL:
+        return _EXTERNAL[reader][0](reader, path)
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.TopAbs import TopAbs_FACE
     from OCP.TopExp import TopExp
@@ -388,8 +406,9 @@ def _read(reader: str, path: str) -> int:
 
 
 def _child_main(argv) -> int:
-    reader, path = argv
+    reader, path, *provider_modules = argv
     try:
+        load_providers(provider_modules)  # a spawned child: the readers the parent had registered
         n = _read(reader, path)
     except Exception as exc:  # a Python-level error of the reader: reported, the parent makes it an InputError
         msg = " ".join(str(exc).split()) or type(exc).__name__

@@ -143,11 +143,16 @@ def _jsonable(obj):
 
 
 def inspect_cavity(inspect_fn, cad: str, scan: str, plan: str | None, seed: int,
-                   progress: ProgressFn = null_progress) -> tuple:
+                   progress: ProgressFn = null_progress, readers: tuple = ()) -> tuple:
     """Inspect one cavity (runs in a worker): ``(results | None, error | None, seconds)``; never raises
-    except :class:`Cancelled`."""
+    except :class:`Cancelled`. ``readers``: the modules that registered CAD readers in the batch process
+    (:func:`freecad_voxinspect.nominal.readers.providers`), imported first in a fresh worker."""
     t0 = time.perf_counter()
     try:
+        if readers:
+            from freecad_voxinspect.nominal.readers import load_providers
+
+            load_providers(readers)
         fn = _resolve_inspect(inspect_fn)
         results = fn(cad, scan, plan, seed=seed, progress=progress)
         if not isinstance(results, dict):
@@ -246,7 +251,10 @@ def _dask_executor(scheduler):
 
 def _run_parallel(executor, tasks: list, inspect_fn, on_done) -> list:
     """Submit all tasks, call ``on_done`` as each completes; returns the tasks whose worker died."""
-    futures = {executor.submit(inspect_cavity, inspect_fn, *t[1:]): t for t in tasks}
+    from freecad_voxinspect.nominal.readers import providers
+
+    prov = providers()
+    futures = {executor.submit(inspect_cavity, inspect_fn, *t[1:], readers=prov): t for t in tasks}
     broken = []
     try:
         for fut in cf.as_completed(futures):
@@ -304,7 +312,9 @@ def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: Pro
     for task in sorted(t for t in broken if t[0] not in done):
         single = _process_pool(1)
         try:
-            res = single.submit(inspect_cavity, inspect_fn, *task[1:]).result()
+            from freecad_voxinspect.nominal.readers import providers
+
+            res = single.submit(inspect_cavity, inspect_fn, *task[1:], readers=providers()).result()
         except cf.process.BrokenProcessPool:
             res = (None, "the inspection crashed the worker process (segmentation fault or out of memory)", 0.0)
         finally:
@@ -319,7 +329,7 @@ def _load_cad_and_plan(cad: Path, plan: Path | None) -> tuple:
     client) — the workers then report the problem per cavity."""
     the_plan = nominal = None
     try:
-        from freecad_voxinspect.workbench.app.shapes import load_nominal
+        from freecad_voxinspect.nominal.readers import load_nominal
 
         nominal = load_nominal(cad)
     except VoxInspectError:

@@ -64,28 +64,31 @@ def pose_failure(alignment) -> str:
 
 
 def check_units(points: np.ndarray, nominal: Nominal, scan_units: str = "auto") -> tuple:
-    """(points in mm, warning or ''): scale a scan in metres; refuse sizes that match neither mm nor m."""
-    if scan_units == "m":
-        return points * 1000.0, "scan converted from metres to millimetres (--scan-units m)"
+    """(points in mm, warning or ''): scale a scan declared in metres or inches; in ``auto`` mode convert one that
+    is 1/1000 of the CAD's size (metres), refuse one of 1/25.4 (inches: declare them) and sizes that match no
+    unit. The size comparison is :func:`freecad_voxinspect.cloud.units.check_units`."""
+    from freecad_voxinspect.cloud import units as scan_units_mod
+
+    if scan_units in ("m", "in"):
+        return (points * scan_units_mod.FACTORS[scan_units],
+                f"scan converted from {scan_units_mod.NAMES[scan_units]} to millimetres (--scan-units {scan_units})")
     if scan_units not in ("auto", "mm"):
-        raise VoxInspectError(f"unknown scan units '{scan_units}' (use mm, m or auto)")
-    cad = np.sort(nominal.bbox[1] - nominal.bbox[0])
-    centred = points[:: max(1, len(points) // 20000)]
-    centred = centred - centred.mean(axis=0)
-    _, s, vt = np.linalg.svd(centred, full_matrices=False)
-    proj = centred @ vt.T
-    ext = np.sort(np.percentile(proj, 99.5, axis=0) - np.percentile(proj, 0.5, axis=0))
-    ratio = float(np.median(ext / np.maximum(cad, 1e-9)))
-    if 0.2 <= ratio <= 5:
+        raise VoxInspectError(f"unknown scan units '{scan_units}' (use mm, m, in or auto)")
+    chk = scan_units_mod.check_units(points, nominal.bbox[1] - nominal.bbox[0])
+    ext, cad = chk.scan_size, chk.part_size if chk.part_size is not None else 0.0
+    if chk.units == "mm":
         return points, ""
-    if 0.0002 <= ratio <= 0.005:
+    if chk.units == "m":
         if scan_units == "auto":
-            return points * 1000.0, (f"the scan is about 1/1000 of the CAD's size ({ext.max():.4g} vs "
-                                     f"{cad.max():.4g}): read as metres and converted to millimetres")
-        raise InspectionError(f"the scan is about 1/1000 of the CAD's size ({ext.max():.4g} vs {cad.max():.4g} mm):"
+            return points * 1000.0, (f"the scan is about 1/1000 of the CAD's size ({ext:.4g} vs "
+                                     f"{cad:.4g}): read as metres and converted to millimetres")
+        raise InspectionError(f"the scan is about 1/1000 of the CAD's size ({ext:.4g} vs {cad:.4g} mm):"
                               " it looks like metres — use --scan-units m")
-    raise InspectionError(f"the scan's size ({ext.max():.4g}) does not match the CAD's ({cad.max():.4g} mm) in "
-                          "mm or in m: wrong units, or a scan of another part")
+    if chk.units == "in":
+        raise InspectionError(f"the scan is about 1/25.4 of the CAD's size ({ext:.4g} vs {cad:.4g} mm):"
+                              " it looks like inches — use --scan-units in")
+    raise InspectionError(f"the scan's size ({ext:.4g}) does not match the CAD's ({cad:.4g} mm) in "
+                          "mm, m or inches: wrong units, or a scan of another part")
 
 
 def _finite_or_none(x):
@@ -503,30 +506,17 @@ def _read_plan(cad_path, plan_path):
     """The plan without re-reading the CAD: a protocol or plan.json as written (faces the CAD lacks are reported
     per characteristic by ``measure_plan``, not fatal); without ``plan_path`` the CAD's own PMI / plan group."""
     from freecad_voxinspect.plan import load_plan
-    from freecad_voxinspect.plan.model import Plan
 
-    if plan_path is None:
-        return load_plan(cad_path, None)
-    pp = Path(plan_path)
-    if not pp.is_file():
-        from freecad_voxinspect.common.errors import InputError
-
-        raise InputError("no such plan file", path=plan_path)
-    suffix = pp.suffix.lower()
-    if suffix == ".json":
-        return Plan.read(pp)
-    if suffix in (".csv", ".txt", ".xlsx", ".xlsm"):
-        from freecad_voxinspect.plan.protocol import read_protocol
-
-        return read_protocol(pp)
-    return load_plan(cad_path, plan_path)
+    return load_plan(cad_path, plan_path, faces=None)
 
 
 def inspect_files(cad_path, scan_path, plan_path=None, *, seed: int = 0, progress: ProgressFn = null_progress,
                   **options) -> dict:
-    """File-level entry (CLI, batch): read the CAD (through the FreeCAD shell), the scan and the plan."""
+    """File-level entry (CLI, batch): read the CAD (a ``.npz`` nominal, or any format whose reader is registered in
+    :mod:`freecad_voxinspect.nominal.readers` — the FreeCAD shell's, which the CLI and the workbench load), the
+    scan and the plan."""
     from freecad_voxinspect.cloud.io import read_cloud
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
+    from freecad_voxinspect.nominal.readers import load_nominal
     from freecad_voxinspect.plan.model import face_range_text, unknown_faces
 
     nominal = load_nominal(cad_path)

@@ -10,22 +10,24 @@ Where the full cloud lives is a user setting (``preferences.scan_storage()``):
 * ``"full"``: the full cloud (float64, mm) is also kept in the document as an included ``.npy`` file
   (``FullCloud``), so the FCStd is self-contained. Clouds without a file (predicted scans) are always kept so.
 
-The units check compares the cloud's extent with the part's (or, without a part, with what a moulded part can
-be) and reports metres instead of mm.
+The units check is the core's (:mod:`freecad_voxinspect.cloud.units`, the one the inspection uses): it compares the
+cloud's extent with the part's (or, without a part, with what a moulded part can be) and tells mm, metres and
+inches apart.
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import FreeCAD
 
+from freecad_voxinspect.cloud import units as _units
 from freecad_voxinspect.cloud.io import read_cloud
+from freecad_voxinspect.cloud.units import UnitsCheck  # noqa: F401  (re-exported: the check's result)
 from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.workbench.app import transaction
 
@@ -33,28 +35,10 @@ MAX_DISPLAY = 1_000_000
 SCAN_TYPE = "Scan"
 
 
-@dataclass(frozen=True)
-class UnitsCheck:
-    """What the extent says: ``units`` "mm" | "m" | "in", the factor to mm, and a message for the user."""
-
-    units: str
-    factor: float
-    message: str
-
-
-def check_units(points: np.ndarray, part_size: float | None = None) -> UnitsCheck:
-    """Guess the cloud's units from its bounding-box diagonal (against the part's diagonal when known)."""
-    size = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 0.0
-    if part_size:
-        ratio = part_size / size if size > 0 else 1.0
-        for units, factor in (("m", 1000.0), ("in", 25.4)):
-            if 0.6 * factor < ratio < 1.6 * factor:
-                return UnitsCheck(units, factor, f"the scan is {ratio:.0f}× smaller than the part "
-                                                 f"({size:.4g} vs {part_size:.4g}): it looks like {units}, not mm")
-        return UnitsCheck("mm", 1.0, f"scan extent {size:.4g} mm matches the part ({part_size:.4g} mm)")
-    if 0 < size < 1.0:
-        return UnitsCheck("m", 1000.0, f"the scan is only {size:.4g} across: it looks like metres, not mm")
-    return UnitsCheck("mm", 1.0, f"scan extent {size:.4g} mm")
+def check_units(points: np.ndarray, part_size=None) -> UnitsCheck:
+    """Guess the cloud's units against the part (its box extents, its box diagonal, or None): the core's one units
+    check, :func:`freecad_voxinspect.cloud.units.check_units` (mm, m and inch)."""
+    return _units.check_units(points, part_size)
 
 
 def display_subset(n: int, limit: int = MAX_DISPLAY, seed: int = 0) -> np.ndarray:

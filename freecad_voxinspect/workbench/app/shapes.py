@@ -365,3 +365,53 @@ def load_nominal(path, object_name: Optional[str] = None, deflection: float = 0.
     spec = str(path)
     name = spec[len(BUILTIN_PREFIX):] if spec.startswith(BUILTIN_PREFIX) else Path(spec).stem
     return nominal_from_shape(load_shape(path, object_name=object_name), name=name, deflection=deflection)
+
+
+# ------------------------------------------------------------------------------------ reader registration
+def _face_count(path) -> int:
+    """Faces ``Face1…FaceN`` of a CAD file in FreeCAD's numbering (``Shape.Faces``)."""
+    return len(load_shape(path).Faces)
+
+
+def _fcstd_plan(path):
+    """The plan in an FCStd's "Inspection plan" group (guarded read: entity bombs, crashes and hangs of
+    FreeCAD's reader become an InputError)."""
+    from freecad_voxinspect.common.cadguard import guard
+    from freecad_voxinspect.workbench.app.plan_objects import read_fcstd_plan
+
+    p = Path(str(path))
+    if p.is_file():
+        guard(p, "fcstd")
+    return read_fcstd_plan(path)
+
+
+def _child_read(reader: str, path: str) -> int:
+    """The guarded child read of :mod:`~freecad_voxinspect.common.cadguard`: read ``path`` as this process would."""
+    FreeCAD = import_freecad()
+    Part = _part()
+    if reader == "freecad":
+        return len(Part.read(path).Faces)
+    try:
+        doc = FreeCAD.openDocument(path, True)
+    except TypeError:
+        doc = FreeCAD.openDocument(path)
+    n = sum(len(o.Shape.Faces) for o in doc.Objects if o.isDerivedFrom("Part::Feature"))
+    FreeCAD.closeDocument(doc.Name)
+    return n
+
+
+def register_readers() -> None:
+    """Register FreeCAD's readers with the core (:mod:`freecad_voxinspect.nominal.readers`,
+    :mod:`freecad_voxinspect.common.cadguard`); done when this module is imported."""
+    from freecad_voxinspect.common import cadguard
+    from freecad_voxinspect.nominal import readers
+
+    cad = STEP_SUFFIXES + BREP_SUFFIXES + IGES_SUFFIXES + FCSTD_SUFFIXES + (BUILTIN_PREFIX,)
+    readers.register("nominal", cad, load_nominal, provider=__name__)
+    readers.register("faces", cad, _face_count, provider=__name__)
+    readers.register("plan", FCSTD_SUFFIXES, _fcstd_plan, provider=__name__)
+    for reader in ("freecad", "fcstd"):
+        cadguard.register_reader(reader, _child_read, preload=_part, provider=__name__)
+
+
+register_readers()

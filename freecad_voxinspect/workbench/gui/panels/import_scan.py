@@ -8,11 +8,14 @@ from pathlib import Path
 import numpy as np
 from PySide import QtGui
 
+from freecad_voxinspect.cloud.units import FACTORS
 from freecad_voxinspect.workbench.app import importer
 from freecad_voxinspect.workbench.gui import panels
 
 FILTERS = "Scans (*.ply *.pcd *.xyz *.asc *.pts *.txt *.e57);;All files (*)"
-UNITS = (("detect", None), ("mm", 1.0), ("m → mm (×1000)", 1000.0), ("inch → mm (×25.4)", 25.4))
+#: the choices of the Units box: detect (the core's check, :mod:`freecad_voxinspect.cloud.units`) or a unit's factor
+UNITS = (("detect", None), ("mm", FACTORS["mm"]), ("m → mm (×1000)", FACTORS["m"]),
+         ("inch → mm (×25.4)", FACTORS["in"]))
 
 
 class ImportScanPanel:
@@ -67,8 +70,9 @@ class ImportScanPanel:
             return None
         self._points = pts
         parts = panels.part_objects(panels.active_document())
-        size = parts[0].Shape.BoundBox.DiagonalLength if parts else None
-        self._detected = importer.check_units(pts, size)
+        box = parts[0].Shape.BoundBox if parts else None
+        extents = (box.XLength, box.YLength, box.ZLength) if box is not None else None
+        self._detected = importer.check_units(pts, extents)
         extent = np.ptp(pts, axis=0)
         shown = min(len(pts), self.max_display.value())
         self.info.setText(f"{len(pts):,} points, extent {extent[0]:.4g} × {extent[1]:.4g} × {extent[2]:.4g}; "
