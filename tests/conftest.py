@@ -1,18 +1,36 @@
 """Shared fixtures: the thesis' case-study parts as nominal models and virtual scans, cached for the session.
 
-``part_nominal("latching_lever")`` builds the FreeCAD solid once; ``part_scan("latching_lever", sigma=0.004)``
-scans it once per distinct argument set (defaults: σ = 4 µm, 0.15 % outliers, random pose, seed 0).
-Fixtures hand out the cached objects: they are frozen dataclasses, but their arrays are shared — copy before
-modifying them in a test.
+``part_nominal("latching_lever")`` reads the part's nominal from ``tests/data/nominals/<name>.npz`` (written by
+``tools/make_nominal_fixtures.py`` from ``workbench/app/parts.py``; identical numbers to a fresh FreeCAD
+conversion), so the core tests need no FreeCAD; another deflection, and ``part_shape``, build the FreeCAD solid.
+``part_scan("latching_lever", sigma=0.004)`` scans the nominal once per distinct argument set (defaults:
+σ = 4 µm, 0.15 % outliers, random pose, seed 0). Fixtures hand out the cached objects: they are frozen
+dataclasses, but their arrays are shared — copy before modifying them in a test.
+
+Markers (``pyproject.toml``): ``freecad`` — the test needs FreeCAD (the shell's CAD readers are registered for it);
+``gui`` — it needs the FreeCAD GUI. An unmarked (core) test runs with only the core's readers (``.npz``): a core
+test that reads a STEP fails instead of passing through FreeCAD. ``VOXINSPECT_BLOCK_FREECAD=1`` blocks FreeCAD,
+FreeCADGui, Part and PySide (``sys.modules[name] = None``) and skips the marked tests: the core suite must pass so
+(``tests/test_layering.py`` runs a part of it that way).
 """
 
 from __future__ import annotations
 
 import os
+import re
+import sys
 from pathlib import Path
 
-import pytest
-from hypothesis import settings
+#: ``VOXINSPECT_BLOCK_FREECAD=1``: the core tests run as on a machine without FreeCAD
+BLOCK_ENV = "VOXINSPECT_BLOCK_FREECAD"
+BLOCKED_MODULES = ("FreeCAD", "FreeCADGui", "Part", "PySide", "PySide2", "PySide6")
+BLOCKED = os.environ.get(BLOCK_ENV, "") not in ("", "0")
+if BLOCKED:
+    for _name in BLOCKED_MODULES:
+        sys.modules[_name] = None  # `import FreeCAD` raises ImportError
+
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 # Property tests draw the same examples on every run (determinism; CI never meets a new random case).
 settings.register_profile("voxinspect", derandomize=True, database=None)
@@ -25,6 +43,8 @@ REPO = Path(__file__).resolve().parents[1]
 TEST_DATA = REPO / "tests" / "data"
 NIST = TEST_DATA / "nist-pmi"          # NIST MBE PMI AP242 files (public domain)
 QIF_SAMPLES = TEST_DATA / "qif-community"  # QIF 3.0 sample documents (Boost licence)
+NOMINALS = TEST_DATA / "nominals"    # builtin parts' nominals as .npz (tools/make_nominal_fixtures.py)
+FIXTURE_DEFLECTION = 0.02             # the deflection the .npz nominals were converted with
 #: ``../shared/data`` beside the repository: large or GPL data that the repository does not hold
 SHARED = REPO.parent / "shared" / "data"
 
@@ -48,6 +68,78 @@ def shared_path(rel: str) -> Path:
     return path
 
 
+#: conftest fixtures that need FreeCAD: a test using one is marked ``freecad`` automatically (a test module names
+#: its own such fixtures in ``FREECAD_FIXTURES``)
+FREECAD_FIXTURES = ("part_shape", "doc")
+_MODULE_MARK = re.compile(r"^pytestmark\s*=\s*\[?\s*pytest\.mark\.(freecad|gui)\b", re.M)
+
+
+def needs_freecad_module(path) -> bool:
+    """A test module marked ``freecad``/``gui`` as a whole (``pytestmark = pytest.mark.freecad``): read as text,
+    so that with FreeCAD blocked it is not even imported (its module-level FreeCAD imports would fail)."""
+    try:
+        return bool(_MODULE_MARK.search(Path(path).read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def pytest_ignore_collect(collection_path, config):
+    if BLOCKED and collection_path.suffix == ".py" and collection_path.name.startswith("test_"):
+        return True if needs_freecad_module(collection_path) else None
+    return None
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests using a FreeCAD fixture are marked ``freecad``; with FreeCAD blocked the marked tests are skipped."""
+    for item in items:
+        local = getattr(getattr(item, "module", None), "FREECAD_FIXTURES", ())  # a module's own FreeCAD fixtures
+        if any(name in getattr(item, "fixturenames", ()) for name in FREECAD_FIXTURES + tuple(local)):
+            item.add_marker(pytest.mark.freecad)
+    if not BLOCKED:
+        return
+    skip = pytest.mark.skip(reason=f"{BLOCK_ENV} is set: FreeCAD is blocked")
+    for item in items:
+        if item.get_closest_marker("freecad") or item.get_closest_marker("gui"):
+            item.add_marker(skip)
+
+
+def _shell_readers() -> tuple:
+    """(nominal.readers registry, cadguard shell readers) entries registered by the FreeCAD shell."""
+    from freecad_voxinspect.common import cadguard
+    from freecad_voxinspect.nominal import readers
+
+    shell = {kind: {k: r for k, r in table.items() if r.provider != readers.__name__}
+             for kind, table in readers._REGISTRY.items()}
+    return shell, dict(cadguard._EXTERNAL)
+
+
+@pytest.fixture(autouse=True)
+def _readers_by_marker(request):
+    """A ``freecad``/``gui`` test gets the FreeCAD shell's CAD readers registered (as the CLI and the workbench
+    do); a core test runs with the core's readers only (what the shell registered earlier is taken away for it,
+    and put back after)."""
+    from freecad_voxinspect.common import cadguard
+    from freecad_voxinspect.nominal import readers
+
+    if request.node.get_closest_marker("freecad") or request.node.get_closest_marker("gui"):
+        from freecad_voxinspect.workbench.app import shapes
+
+        shapes.register_readers()
+        yield
+        return
+    shell, external = _shell_readers()
+    for kind, table in shell.items():
+        for key in table:
+            readers._REGISTRY[kind].pop(key, None)
+    cadguard._EXTERNAL.clear()
+    try:
+        yield
+    finally:
+        for kind, table in shell.items():
+            readers._REGISTRY[kind].update(table)
+        cadguard._EXTERNAL.update(external)
+
+
 @pytest.fixture(scope="session")
 def part_shape():
     """Factory ``part_shape(name) -> (Part.Shape, truth dict)`` for the builtin parts, cached per name."""
@@ -64,16 +156,26 @@ def part_shape():
 
 
 @pytest.fixture(scope="session")
-def part_nominal(part_shape):
-    """Factory ``part_nominal(name, deflection=0.02) -> Nominal`` for the builtin parts, cached."""
-    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+def part_nominal():
+    """Factory ``part_nominal(name, deflection=0.02) -> Nominal`` for the builtin parts, cached: from the ``.npz``
+    fixture at the fixtures' deflection (no FreeCAD), else converted from the FreeCAD solid."""
+    from freecad_voxinspect.nominal.npz import load_nominal
 
     cache: dict = {}
 
-    def get(name: str, deflection: float = 0.02):
+    def get(name: str, deflection: float = FIXTURE_DEFLECTION):
         key = (name, deflection)
         if key not in cache:
-            cache[key] = nominal_from_shape(part_shape(name)[0], name=name, deflection=deflection)
+            npz = NOMINALS / f"{name}.npz"
+            if deflection == FIXTURE_DEFLECTION and npz.is_file():
+                cache[key] = load_nominal(npz)
+            else:
+                # another deflection: converted from the FreeCAD solid (not the part_shape fixture, so that a test
+                # using part_nominal is not marked freecad for it)
+                from freecad_voxinspect.workbench.app.parts import build_part
+                from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+
+                cache[key] = nominal_from_shape(build_part(name)[0], name=name, deflection=deflection)
         return cache[key]
 
     return get

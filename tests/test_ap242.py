@@ -310,6 +310,7 @@ def test_independent_qif_translation_is_covered(qif, name):
     assert not (dia - dia_q) - spherical
 
 
+@pytest.mark.freecad
 def test_face_order_agrees_with_freecad():
     """FaceN from OCP's MapShapes of the XCAF root = FreeCAD's Part.read(f).Faces[N-1] (area, centre)."""
     from OCP.BRepGProp import BRepGProp

@@ -23,6 +23,8 @@ from freecad_voxinspect.cloud.virtualscan import virtual_scan  # noqa: E402
 
 from conftest import NIST  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 
 @pytest.fixture(scope="module")
 def gauge_files(tmp_path_factory):

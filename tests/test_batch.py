@@ -22,6 +22,8 @@ from freecad_voxinspect.pipeline.batch import cavity_seed, resolve_scans, run_ba
 from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.report.plots import COLOURS
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 REPO = Path(__file__).resolve().parents[1]
 ARTIFACTS = REPO / "tests" / "artifacts" / "batch"
 MACRO = REPO / "resources" / "macros" / "VoxInspect_CavityCompare.FCMacro"

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("vx_batch_cases", REPO / "tests" / "test_batch.py")
 cases = importlib.util.module_from_spec(_spec)

@@ -6,8 +6,11 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from freecad_voxinspect.cloud.io import write_cloud
+
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
 
 PROTOCOL = """id,characteristic,features,nominal,lower,upper,datum
 PIN,diameter,Face7,2.0,-0.02,0.02,

@@ -13,6 +13,8 @@ import pytest
 
 from freecad_voxinspect.cli import main
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 REPO = Path(__file__).resolve().parents[1]
 
 

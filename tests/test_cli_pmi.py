@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from freecad_voxinspect.cli import main
 from freecad_voxinspect.plan.ap242 import read_ap242
 from freecad_voxinspect.plan.model import Plan
@@ -67,6 +69,7 @@ def test_bad_files_exit_2(tmp_path, capsys):
     assert "no such plan file" in capsys.readouterr().err
 
 
+@pytest.mark.freecad
 def test_fcstd_plan_group(tmp_path, capsys):
     from freecad_voxinspect.workbench.app import import_freecad
 

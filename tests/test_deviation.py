@@ -11,6 +11,8 @@ from freecad_voxinspect.workbench.app import import_freecad
 import_freecad()
 from freecad_voxinspect.workbench.app.deviation import MeshDistance, signed_deviations  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 
 def cube_mesh(size: float = 10.0):
     """An axis-aligned cube [0, size]^3 as 12 triangles with outward normals."""

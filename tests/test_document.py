@@ -19,6 +19,8 @@ import Part  # noqa: E402,F401
 from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
 from freecad_voxinspect.workbench.app import document, preferences  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 _spec = importlib.util.spec_from_file_location("vx_cases", Path(__file__).parent / "gui" / "cases.py")
 cases = importlib.util.module_from_spec(_spec)
 sys.modules["vx_cases"] = cases

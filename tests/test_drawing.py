@@ -19,6 +19,8 @@ from freecad_voxinspect.workbench.app.parts import build_part, save_step  # noqa
 from freecad_voxinspect.workbench.app.shapes import nominal_from_shape  # noqa: E402
 from freecad_voxinspect.cloud.virtualscan import virtual_scan  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 
 def test_the_template_is_this_freecads_a3_landscape(tmp_path):
     path = drawing.template_path()

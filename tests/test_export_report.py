@@ -20,6 +20,8 @@ import cases  # noqa: E402
 from freecad_voxinspect.common.errors import VoxInspectError  # noqa: E402
 from freecad_voxinspect.workbench.app import api, document  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 
 @pytest.fixture()
 def plate_doc():

@@ -63,6 +63,10 @@ def one_line_error(err: str, command: str) -> str:
     return lines[0]
 
 
+#: fixtures of this module that need FreeCAD (conftest marks the tests using them ``freecad``)
+FREECAD_FIXTURES = ("lever",)
+
+
 @pytest.fixture(scope="module")
 def lever(tmp_path_factory):
     """The lever STEP, the 7-characteristic protocol and two cavities (cavity_4 has the Ø1.95 pin)."""

@@ -21,6 +21,8 @@ from typing import Callable
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 REPO = Path(__file__).resolve().parents[1]
 CASE_TIMEOUT = 30  # s per case (the CAD reader's own bound is set lower below)
 NIST_CTC_01 = REPO.parent / "shared" / "data" / "nist-pmi" / "NIST_CTC_STEP_PMI" / "nist_ctc_01_asme1_ap242-e1.stp"

@@ -4,7 +4,6 @@ merged poses, units and bad inputs."""
 import numpy as np
 import pytest
 
-from freecad_voxinspect.workbench.app import import_freecad
 from freecad_voxinspect.pipeline.inspection import inspect
 from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
 from freecad_voxinspect.cloud.virtualscan import virtual_scan
@@ -20,6 +19,8 @@ def by_id(result):
 
 def lever_shape(pin_d=2.0, hole_d=3.0):
     """The latching lever with a given pin and hole diameter (a real deviation, not a perturbed cloud)."""
+    from freecad_voxinspect.workbench.app import import_freecad
+
     FreeCAD = import_freecad()
     import Part
 
@@ -133,6 +134,7 @@ def test_warped_face_flatness(lever):
     assert "minimum_zone" in res["methods"]
 
 
+@pytest.mark.freecad
 def test_verdicts_on_deviating_parts(lever):
     """A lever moulded with Ø1.97 pins and a Ø3.04 hole, inspected against the nominal Ø2 / Ø3."""
     from freecad_voxinspect.workbench.app.shapes import nominal_from_shape

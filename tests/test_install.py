@@ -14,6 +14,8 @@ import pytest
 from freecad_voxinspect import install
 from freecad_voxinspect.common.errors import VoxInspectError
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -141,6 +141,7 @@ def test_material_condition_read_from_the_plan():
     assert material_condition(plan.characteristic("R"), plan) is None
 
 
+@pytest.mark.freecad
 def test_end_to_end_bonus_accepts_an_oversize_hole_off_position(part_nominal):
     """A lever moulded with its Ø3 hole Ø3.04 and 30 µm off in x, in a random pose: position Ø0.04 to A|B|C
     rejects it RFS, accepts it at Ⓜ (Ø3.00–3.05 hole: bonus 0.04) — through inspect() on the virtual scan."""

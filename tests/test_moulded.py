@@ -18,6 +18,8 @@ from freecad_voxinspect.cloud.slscan import scan_to_cad, sl_scan
 
 from test_segment import face_iou
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 SIGMA = 0.012
 BOW = 0.3
 #: per-station sample spacing (mm): each scan stays ≤ 3·10^5 points

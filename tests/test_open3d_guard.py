@@ -7,6 +7,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.freecad  # the child process imports FreeCAD and PySide
+
 CODE = """
 import sys
 from collections.abc import Sized

@@ -19,6 +19,8 @@ import Part  # noqa: E402
 
 from freecad_voxinspect.workbench.app import plan_objects as po  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 REPO = Path(__file__).resolve().parents[1]
 
 

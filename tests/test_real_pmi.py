@@ -32,7 +32,8 @@ PARTS = {
 }
 SIZES = ("distance", "diameter", "radius")
 
-pytestmark = pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-pmi not present")
+pytestmark = [pytest.mark.freecad,  # needs FreeCAD (the shell's readers)
+              pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-pmi not present")]
 
 
 @pytest.fixture(scope="session")

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 
 from freecad_voxinspect.common.errors import InputError
-from freecad_voxinspect.workbench.app import import_freecad
-from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
 from freecad_voxinspect.nominal.sampling import sample_surface
 
 
@@ -119,7 +117,11 @@ def test_face_subset_and_determinism(part_nominal):
     assert len(sample_surface(nominal, count=0)) == 0
 
 
+@pytest.mark.freecad
 def test_curved_kinds_are_projected_exactly():
+    from freecad_voxinspect.workbench.app import import_freecad
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+
     FreeCAD = import_freecad()
     import Part
 

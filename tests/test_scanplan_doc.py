@@ -22,6 +22,8 @@ from freecad_voxinspect.workbench.app.parts import build_part  # noqa: E402
 from freecad_voxinspect.common.progress import Cancelled  # noqa: E402
 from freecad_voxinspect.scanplan import DmeSimulator, LinkError, dme_program, read_program  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 
 def _new_doc(name: str):
     doc = FreeCAD.newDocument(name)

@@ -104,6 +104,7 @@ def _part_module():
     return FreeCAD, Part
 
 
+@pytest.mark.freecad
 def test_self_occlusion_hides_the_inside_of_a_deep_hole():
     FreeCAD, Part = _part_module()
     block = Part.makeBox(20, 20, 12).cut(Part.makeCylinder(1.0, 10.0, FreeCAD.Vector(10, 10, 2))).removeSplitter()
@@ -152,6 +153,7 @@ def test_same_seed_same_ranking(part_nominal):
     assert all(np.array_equal(x.rotation, y.rotation) for x, y in zip(a, b))
 
 
+@pytest.mark.freecad
 def test_a_sphere_has_no_stable_pose():
     _FreeCAD, Part = _part_module()
     nom = _nominal(Part.makeSphere(10.0), "ball")

@@ -18,6 +18,8 @@ from conftest import NIST
 FreeCAD = import_freecad()
 import Part  # noqa: E402
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 ALL_PARTS = sorted(PARTS)
 
 

@@ -10,7 +10,6 @@ import pytest
 from freecad_voxinspect.cli import main as cli_main
 from freecad_voxinspect.cloud.io import read_cloud
 from freecad_voxinspect.common.errors import InputError
-from freecad_voxinspect.workbench.app.shapes import load_nominal
 from freecad_voxinspect.cloud.virtualscan import default_directions, scan_to_cad, virtual_scan
 
 SIGMA = 0.004
@@ -217,6 +216,7 @@ def test_bad_arguments_raise_input_error(part_nominal):
             virtual_scan(block, **kw)
 
 
+@pytest.mark.freecad
 def test_cli_scan_writes_cloud_truth_and_step(tmp_path, capsys):
     out, truth, step = tmp_path / "block.ply", tmp_path / "faces.npy", tmp_path / "block.step"
     rc = cli_main(["scan", "builtin:gauge_block", "--out", str(out), "--spacing", "0.2", "--seed", "2",
@@ -226,6 +226,8 @@ def test_cli_scan_writes_cloud_truth_and_step(tmp_path, capsys):
     pts = read_cloud(out)
     faces = np.load(truth)
     assert faces.dtype == np.int32 and len(faces) == len(pts) > 0 and (faces == -1).sum() > 0
+    from freecad_voxinspect.workbench.app.shapes import load_nominal
+
     assert len(load_nominal(step).faces) == 6
     ref = virtual_scan(load_nominal("builtin:gauge_block"), spacing=0.2, seed=2)
     assert np.allclose(pts, ref.points) and np.array_equal(faces, ref.face)

@@ -184,7 +184,7 @@ def _python() -> str:
     exe = sys.executable or ""
     if os.path.basename(exe).lower().startswith("python"):
         return exe
-    from freecad_voxinspect.pipeline.batch import python_executable  # inside FreeCAD sys.executable is FreeCAD
+    from freecad_voxinspect.common.interpreter import python_executable  # inside FreeCAD sys.executable is FreeCAD
 
     return python_executable()
 

@@ -30,7 +30,6 @@ import importlib
 import json
 import logging
 import os
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from freecad_voxinspect.common.errors import InputError, VoxInspectError
+from freecad_voxinspect.common.interpreter import python_executable  # noqa: F401  (also this module's API)
 from freecad_voxinspect.common.progress import Cancelled, ProgressFn, null_progress
 from freecad_voxinspect.report.summary import CavityOutcome, Summary, summarize
 
@@ -207,19 +207,6 @@ def _init_worker(parent_pid: int | None = None) -> None:
         os.environ[name] = "1"
     if parent_pid is not None:
         _watch_parent(parent_pid)
-
-
-def python_executable() -> str:
-    """A Python interpreter for worker processes (inside FreeCAD ``sys.executable`` is FreeCAD itself)."""
-    exe = sys.executable or ""
-    if os.path.basename(exe).lower().startswith("python"):
-        return exe
-    venv = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "python"
-    for cand in (str(venv), shutil.which(f"python{sys.version_info.major}.{sys.version_info.minor}"),
-                 shutil.which("python3")):
-        if cand and os.path.exists(cand):
-            return cand
-    raise VoxInspectError("no Python interpreter found for the worker processes; use workers=0")
 
 
 def _process_pool(workers: int) -> cf.ProcessPoolExecutor:

@@ -17,6 +17,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.gui  # needs the FreeCAD GUI (Xvfb)
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]

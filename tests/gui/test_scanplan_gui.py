@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from gui_harness import run_flow
 
+pytestmark = pytest.mark.gui  # needs the FreeCAD GUI (Xvfb)
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 ARTIFACTS = REPO / "tests" / "artifacts" / "scanplan"

@@ -20,6 +20,8 @@ import Part  # noqa: E402,F401
 
 from freecad_voxinspect.workbench.app import document, preferences  # noqa: E402
 
+pytestmark = pytest.mark.gui  # needs the FreeCAD GUI (Xvfb)
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 ARTIFACTS = REPO / "tests" / "artifacts" / "gui"
