@@ -147,7 +147,8 @@ def test_load_plan_checks_faces_against_an_npz_nominal(tmp_path, part_nominal):
     bad = _plan_json(tmp_path, ["Face1", "Face9"], "bad.json")
     with pytest.raises(InputError, match="unknown face Face9"):
         load_plan(npz, bad)
-    assert tuple(load_plan(npz, bad, faces=None).characteristics[0].features) == ("Face1", "Face9")  # inspect_files' way
+    lenient = load_plan(npz, bad, faces=None)  # inspect_files' way: unknown faces are reported per characteristic
+    assert tuple(lenient.characteristics[0].features) == ("Face1", "Face9")
     assert load_plan(None, ok, faces=6).characteristics[0].id == "T"  # a face count the caller knows
     with pytest.raises(InputError, match="unknown face Face9"):
         load_plan(None, bad, faces=[f"Face{i}" for i in range(1, 7)])

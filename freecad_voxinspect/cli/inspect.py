@@ -18,7 +18,8 @@ CSV_COLUMNS = ("id", "characteristic", "features", "nominal", "lower", "upper", 
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cad", required=True, help="nominal part: STEP (AP242 PMI used when no --plan), FCStd or a .npz nominal")
+    p.add_argument("--cad", required=True,
+                   help="nominal part: STEP (AP242 PMI used when no --plan), FCStd or a .npz nominal")
     p.add_argument("--scan", required=True, help="point cloud (PLY, PCD, XYZ/ASC/PTS, E57) in any pose")
     p.add_argument("--plan", help="protocol CSV/XLSX or plan.json (default: the CAD's PMI / inspection plan)")
     p.add_argument("--out", required=True, help="results.json to write")

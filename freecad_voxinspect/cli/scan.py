@@ -18,11 +18,12 @@ from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.common.outputs import atomic_path, atomic_write, check_outputs
 
 BUILTIN = "builtin:"
+NPZ = ".npz"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("cad", metavar="CAD_OR_PARTNAME",
-                        help="STEP/STP, FCStd or BREP file, or a builtin part: builtin:latching_lever "
+                        help="STEP/STP, FCStd or BREP file, a .npz nominal, or a builtin part: builtin:latching_lever "
                              "(gauge_block, latching_lever, din_rail_clip, flange, thin_box)")
     parser.add_argument("--out", required=True, help="output cloud (.ply, .pcd, .xyz)")
     parser.add_argument("--spacing", type=options.finite_float(0, 100, min_inclusive=False), default=0.05,
@@ -54,15 +55,23 @@ def _shape(spec: str, object_name):
 
 def run(args: argparse.Namespace) -> int:
     from freecad_voxinspect.cloud.io import write_cloud
-    from freecad_voxinspect.workbench.app.parts import save_step
-    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
     from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     cad_input = args.cad if not args.cad.startswith(BUILTIN) and Path(args.cad).exists() else None
     outs = check_outputs([("--out", args.out), ("--truth-out", args.truth_out), ("--step-out", args.step_out)],
                          inputs=[cad_input])
-    shape, name = _shape(args.cad, args.object)
-    nominal = nominal_from_shape(shape, name=name)
+    if Path(args.cad).suffix.lower() == NPZ:  # a nominal saved by the core: no CAD shape, no FreeCAD
+        if args.step_out:
+            raise InputError("--step-out needs a CAD shape; a .npz nominal has none", field="step-out")
+        from freecad_voxinspect.nominal.readers import load_nominal
+
+        shape, nominal = None, load_nominal(args.cad)
+        name = Path(args.cad).stem
+    else:
+        from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+
+        shape, name = _shape(args.cad, args.object)
+        nominal = nominal_from_shape(shape, name=name)
     scan = virtual_scan(nominal, spacing=args.spacing, max_incidence_deg=args.max_incidence, sigma=args.sigma,
                         outlier_fraction=args.outliers, misalign=not args.no_misalign, seed=args.seed)
     if len(scan) == 0:
@@ -74,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         with atomic_write(outs["--truth-out"], "wb", field="--truth-out") as fh:  # np.save(str) appends .npy
             np.save(fh, scan.face.astype(np.int32))
     if "--step-out" in outs:
+        from freecad_voxinspect.workbench.app.parts import save_step
+
         with atomic_path(outs["--step-out"], "--step-out") as tmp:
             save_step(shape, tmp)
     counts = np.bincount(scan.face + 1, minlength=len(nominal.faces) + 1)

@@ -319,9 +319,10 @@ def _forked_read(p: Path, reader: str, limit: float) -> tuple:
 
 
 def _spawned_read(p: Path, reader: str, limit: float) -> tuple:
-    """Like :func:`_forked_read` in a fresh interpreter (``python -m freecad_voxinspect.common.cadguard READER PATH``)."""
+    """Like :func:`_forked_read` in a fresh interpreter (``python -m freecad_voxinspect.common.cadguard READER PATH
+    [MODULE]``, MODULE: the one that registers a shell reader)."""
     env = dict(os.environ)
-    package_root = str(Path(__file__).resolve().parents[1])
+    package_root = str(Path(__file__).resolve().parents[2])  # the folder holding freecad_voxinspect/
     env["PYTHONPATH"] = os.pathsep.join([package_root] + [x for x in env.get("PYTHONPATH", "").split(os.pathsep)
                                                           if x])
     cmd = [_python(), "-m", "freecad_voxinspect.common.cadguard", reader, str(p.resolve())]
