@@ -122,9 +122,9 @@ def _readers_by_marker(request):
     from freecad_voxinspect.nominal import readers
 
     if request.node.get_closest_marker("freecad") or request.node.get_closest_marker("gui"):
-        from freecad_voxinspect.workbench.app import shapes
+        from freecad_voxinspect.workbench.app import register_readers
 
-        shapes.register_readers()
+        register_readers()
         yield
         return
     shell, external = _shell_readers()

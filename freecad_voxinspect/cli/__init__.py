@@ -3,7 +3,7 @@
 Every subcommand module exposes ``configure(parser)`` and ``run(args) -> int``; user errors
 (:class:`VoxInspectError`) are printed as one line on stderr with exit code 2, never as a traceback.
 The CLI is an entry layer: before a command runs, :func:`register_readers` loads the FreeCAD shell's CAD readers
-(``workbench.app.shapes``, which imports FreeCAD only when a file is read), so ``--cad`` takes STEP, FCStd, BREP,
+(``workbench.app``, which imports FreeCAD only when a file is read), so ``--cad`` takes STEP, FCStd, BREP,
 IGES and ``builtin:`` parts as well as the core's ``.npz`` nominals.
 """
 
@@ -52,9 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def register_readers() -> None:
     """Register the FreeCAD shell's CAD readers with the core (see :mod:`freecad_voxinspect.nominal.readers`)."""
-    from freecad_voxinspect.workbench.app import shapes
+    from freecad_voxinspect.workbench.app import register_readers as register_shell_readers
 
-    shapes.register_readers()  # idempotent (also done on its import)
+    register_shell_readers()  # idempotent (also done when the package is imported)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

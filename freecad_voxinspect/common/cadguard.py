@@ -12,7 +12,7 @@ Before such a file is read in this process it is therefore
   :class:`~freecad_voxinspect.common.errors.InputError` naming the file.
 
 The FreeCAD readers (``"freecad"``: ``Part.read``, ``"fcstd"``: ``FreeCAD.openDocument``) are the shell's: it
-registers them with :func:`register_reader` when ``workbench.app.shapes`` is imported (this module never imports
+registers them with :func:`register_reader` when ``workbench.app`` is imported (this module never imports
 the shell; a spawned child is told which module to import). The OCP readers (``step``, ``xcaf``, ``brep``) are here.
 
 A file that passed is remembered by (path, size, modification time, reader) in this process and in the
@@ -43,7 +43,7 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 _verified: set = set()
 
-#: the readers the FreeCAD shell registers (``workbench.app.shapes``): name -> (read(reader, path) -> faces,
+#: the readers the FreeCAD shell registers (``workbench.app``): name -> (read(reader, path) -> faces,
 #: preload() or None, provider module imported by a spawned child)
 SHELL_READERS = ("freecad", "fcstd")
 _EXTERNAL: dict = {}

@@ -8,9 +8,9 @@ Design (issue #14: the core must not import ``freecad_voxinspect.workbench``, no
   file itself holds (the FCStd "Inspection plan" group);
 * the core registers what it reads itself: ``.npz`` nominals (:mod:`.npz`, a Nominal saved with numpy).
   STEP AP242 PMI and STEP/BREP face counts are read with OCP by :mod:`freecad_voxinspect.plan.load` directly;
-* the FreeCAD shell registers its readers (STEP/STP, BREP/BRP, IGES/IGS, FCStd, ``builtin:NAME``) when
-  ``freecad_voxinspect.workbench.app.shapes`` is imported (and ``plan_objects`` for the FCStd plan group); the
-  entry layers — the CLI and the workbench — import it, so every command reads what it read before;
+* the FreeCAD shell registers its readers (STEP/STP, BREP/BRP, IGES/IGS, FCStd, ``builtin:NAME``, the FCStd's
+  plan group) when its package ``freecad_voxinspect.workbench.app`` is imported — any use of the shell (the
+  workbench, ``api``, the batch macro) — and the CLI makes sure it is, so every command reads what it read before;
 * worker processes (``pipeline.batch``) start empty: :func:`providers` names the modules that registered readers
   in this process and :func:`load_providers` imports them in the worker — data handed over, not a dependency;
 * no reader for a file: one line :class:`InputError` naming the file and what to install or import.
@@ -83,7 +83,7 @@ def missing(path, what: str = "CAD file") -> InputError:
         shown = "builtin parts" if key == BUILTIN_PREFIX else f"'{Path(str(path)).suffix}' files"
         return InputError(f"reading {shown} needs FreeCAD, whose readers are not loaded in this process (install "
                           "FreeCAD: apt-get install freecad, then `make setup`; in Python: import "
-                          "freecad_voxinspect.workbench.app.shapes), or give a .npz nominal", path=path)
+                          "freecad_voxinspect.workbench.app), or give a .npz nominal", path=path)
     return InputError(f"unsupported {what} format '{Path(str(path)).suffix}' (use {SUPPORTED_TEXT})", path=path)
 
 

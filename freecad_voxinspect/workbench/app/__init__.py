@@ -1,7 +1,8 @@
 """The workbench's app half: document objects, make functions and the public ``api``, all usable headless
 (``freecadcmd``). With ``workbench.gui`` the only code that imports FreeCAD; this half never imports Qt or gui.
 
-``import_freecad()`` makes Debian's FreeCAD modules importable from the venv's Python.
+``import_freecad()`` makes Debian's FreeCAD modules importable from the venv's Python. Importing this package
+registers the shell's CAD readers with the core (:func:`register_readers`; the core never imports the shell).
 """
 
 from __future__ import annotations
@@ -60,3 +61,31 @@ class Stateless:
 
     def loads(self, state):
         return None
+
+
+# --------------------------------------------------- the shell's CAD readers, registered with the core on import
+CAD_KEYS = (".step", ".stp", ".brep", ".brp", ".iges", ".igs", ".fcstd", "builtin:")
+
+
+def _shapes():
+    from freecad_voxinspect.workbench.app import shapes  # at call time: nothing of FreeCAD is loaded before a read
+
+    return shapes
+
+
+def register_readers() -> None:
+    """Register STEP/BREP/IGES/FCStd/``builtin:`` readers (``shapes``) with :mod:`freecad_voxinspect.nominal.readers`
+    and FreeCAD's child reads with :mod:`freecad_voxinspect.common.cadguard`; idempotent."""
+    from freecad_voxinspect.common import cadguard
+    from freecad_voxinspect.nominal import readers
+
+    readers.register("nominal", CAD_KEYS, lambda path, object_name=None, deflection=0.02: _shapes().load_nominal(
+        path, object_name=object_name, deflection=deflection), provider=__name__)
+    readers.register("faces", CAD_KEYS, lambda path: _shapes()._face_count(path), provider=__name__)
+    readers.register("plan", (".fcstd",), lambda path: _shapes()._fcstd_plan(path), provider=__name__)
+    for reader in cadguard.SHELL_READERS:
+        cadguard.register_reader(reader, lambda name, path: _shapes()._child_read(name, path),
+                                 preload=lambda: _shapes()._part(), provider=__name__)
+
+
+register_readers()

@@ -367,7 +367,8 @@ def load_nominal(path, object_name: Optional[str] = None, deflection: float = 0.
     return nominal_from_shape(load_shape(path, object_name=object_name), name=name, deflection=deflection)
 
 
-# ------------------------------------------------------------------------------------ reader registration
+# ------------------------------------------------------------------------- the readers the core calls
+# (registered, lazily bound, by ``workbench.app.register_readers`` when the shell's package is imported)
 def _face_count(path) -> int:
     """Faces ``Face1…FaceN`` of a CAD file in FreeCAD's numbering (``Shape.Faces``)."""
     return len(load_shape(path).Faces)
@@ -398,20 +399,3 @@ def _child_read(reader: str, path: str) -> int:
     n = sum(len(o.Shape.Faces) for o in doc.Objects if o.isDerivedFrom("Part::Feature"))
     FreeCAD.closeDocument(doc.Name)
     return n
-
-
-def register_readers() -> None:
-    """Register FreeCAD's readers with the core (:mod:`freecad_voxinspect.nominal.readers`,
-    :mod:`freecad_voxinspect.common.cadguard`); done when this module is imported."""
-    from freecad_voxinspect.common import cadguard
-    from freecad_voxinspect.nominal import readers
-
-    cad = STEP_SUFFIXES + BREP_SUFFIXES + IGES_SUFFIXES + FCSTD_SUFFIXES + (BUILTIN_PREFIX,)
-    readers.register("nominal", cad, load_nominal, provider=__name__)
-    readers.register("faces", cad, _face_count, provider=__name__)
-    readers.register("plan", FCSTD_SUFFIXES, _fcstd_plan, provider=__name__)
-    for reader in ("freecad", "fcstd"):
-        cadguard.register_reader(reader, _child_read, preload=_part, provider=__name__)
-
-
-register_readers()
