@@ -132,9 +132,13 @@ def _readers_by_marker(request):
         for key in table:
             readers._REGISTRY[kind].pop(key, None)
     cadguard._EXTERNAL.clear()
+    # no entry-point plugins either (with FreeCAD blocked they are tried: they must then register nothing)
+    enabled = readers._plugins["enabled"]
+    readers._plugins["enabled"] = BLOCKED
     try:
         yield
     finally:
+        readers._plugins["enabled"] = enabled
         for kind, table in shell.items():
             readers._REGISTRY[kind].update(table)
         cadguard._EXTERNAL.update(external)

@@ -84,15 +84,16 @@ def test_bad_npz_files_are_one_line_errors(tmp_path):
 def test_without_the_shell_a_cad_file_is_a_one_line_error_saying_what_to_install(tmp_path):
     step = tmp_path / "part.step"
     step.write_text("ISO-10303-21;\nEND-ISO-10303-21;\n")
-    assert readers.find("nominal", step) is None  # a core test: the shell's readers are not registered
+    # a core test: the shell's readers are not registered (or, with FreeCAD blocked, they find no FreeCAD)
     with pytest.raises(InputError) as e:
         readers.load_nominal(step)
     text = one_line(e)
     assert str(step) in text and "FreeCAD" in text and "apt-get install freecad" in text and ".npz" in text
-    with pytest.raises(InputError, match="builtin parts needs FreeCAD"):
+    with pytest.raises(InputError, match="builtin parts needs FreeCAD|FreeCAD is not importable"):
         readers.load_nominal("builtin:gauge_block")
-    with pytest.raises(InputError, match="needs FreeCAD"):
+    with pytest.raises(InputError, match="needs FreeCAD|FreeCAD is not importable") as e:
         cadguard.check_in_child(step, "freecad")
+    assert str(step) in one_line(e)
     odd = tmp_path / "part.xyz3"
     odd.write_text("x")
     with pytest.raises(InputError, match=r"unsupported CAD file format '\.xyz3'"):
@@ -158,7 +159,7 @@ def test_load_plan_checks_faces_against_an_npz_nominal(tmp_path, part_nominal):
         load_plan(npz, tmp_path / "missing.csv")
     fc = tmp_path / "doc.FCStd"
     fc.write_bytes(b"PK")
-    with pytest.raises(InputError, match="needs FreeCAD"):
+    with pytest.raises(InputError, match="needs FreeCAD|FreeCAD is not importable"):
         load_plan(fc)
 
 

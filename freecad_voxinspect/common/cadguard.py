@@ -204,9 +204,16 @@ def check_in_child(path, reader: str) -> None:
     if reader not in READERS:
         raise ValueError(f"unknown reader {reader!r}")
     if reader in SHELL_READERS and reader not in _EXTERNAL:
-        from freecad_voxinspect.nominal.readers import missing
+        from freecad_voxinspect.nominal.readers import load_plugins, missing
 
-        raise missing(path)
+        load_plugins()
+        if reader not in _EXTERNAL:
+            raise missing(path)
+    if reader in _EXTERNAL and _EXTERNAL[reader][1] is not None:
+        try:
+            _EXTERNAL[reader][1]()  # the shell's preload: FreeCAD importable, or a one-line error naming the file
+        except InputError as exc:
+            raise InputError(str(exc), path=path) from None
     p = Path(path)
     key = _key(p, reader)
     if _is_verified(key):

@@ -11,6 +11,10 @@ Design (issue #14: the core must not import ``freecad_voxinspect.workbench``, no
 * the FreeCAD shell registers its readers (STEP/STP, BREP/BRP, IGES/IGS, FCStd, ``builtin:NAME``, the FCStd's
   plan group) when its package ``freecad_voxinspect.workbench.app`` is imported — any use of the shell (the
   workbench, ``api``, the batch macro) — and the CLI makes sure it is, so every command reads what it read before;
+* a plain Python caller of the core (``inspect_files`` from a script, ``bench/``, a Dask worker) has not
+  imported the shell: on the first miss the registry calls the registration functions that installed
+  distributions declare under the entry-point group :data:`PLUGIN_GROUP` (this package declares the shell's;
+  without FreeCAD its readers raise the one-line error) — the packaging metadata names the shell, not the core;
 * worker processes (``pipeline.batch``) start empty: :func:`providers` names the modules that registered readers
   in this process and :func:`load_providers` imports them in the worker — data handed over, not a dependency;
 * no reader for a file: one line :class:`InputError` naming the file and what to install or import.
@@ -19,6 +23,7 @@ Design (issue #14: the core must not import ``freecad_voxinspect.workbench``, no
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +31,11 @@ from typing import Callable, Optional
 
 from freecad_voxinspect.common.errors import InputError
 
+log = logging.getLogger(__name__)
+
 KINDS = ("nominal", "faces", "plan")
+#: entry-point group of reader registration functions (``pyproject.toml``: the FreeCAD shell's)
+PLUGIN_GROUP = "freecad_voxinspect.readers"
 BUILTIN_PREFIX = "builtin:"
 #: the CAD formats the FreeCAD shell reads (for the message when it is not loaded)
 CAD_SUFFIXES = (".step", ".stp", ".brep", ".brp", ".iges", ".igs", ".fcstd")
@@ -58,9 +67,36 @@ def key_of(path) -> str:
     return BUILTIN_PREFIX if spec.startswith(BUILTIN_PREFIX) else Path(spec).suffix.lower()
 
 
+_plugins = {"loaded": False, "enabled": True}
+
+
+def load_plugins() -> None:
+    """Call, once per process, every registration function declared under :data:`PLUGIN_GROUP`."""
+    if _plugins["loaded"] or not _plugins["enabled"]:
+        return
+    _plugins["loaded"] = True
+    try:
+        from importlib.metadata import entry_points
+    except ImportError:  # pragma: no cover (Python < 3.8)
+        return
+    try:
+        eps = entry_points(group=PLUGIN_GROUP)
+    except TypeError:  # Python 3.9: a dict by group
+        eps = entry_points().get(PLUGIN_GROUP, ())
+    for ep in eps:
+        try:
+            ep.load()()
+        except Exception as exc:  # a broken plugin must not break the core: its files are then "missing"
+            log.debug("reader plugin %s failed: %s", ep.name, exc)
+
+
 def find(kind: str, path) -> Optional[Callable]:
-    """The registered ``kind`` reader for ``path``, or None."""
-    reader = _REGISTRY[kind].get(key_of(path))
+    """The registered ``kind`` reader for ``path`` (plugins loaded on the first miss), or None."""
+    key = key_of(path)
+    reader = _REGISTRY[kind].get(key)
+    if reader is None and not _plugins["loaded"]:
+        load_plugins()
+        reader = _REGISTRY[kind].get(key)
     return reader.fn if reader is not None else None
 
 

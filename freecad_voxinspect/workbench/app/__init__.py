@@ -67,25 +67,33 @@ class Stateless:
 CAD_KEYS = (".step", ".stp", ".brep", ".brp", ".iges", ".igs", ".fcstd", "builtin:")
 
 
-def _shapes():
-    from freecad_voxinspect.workbench.app import shapes  # at call time: nothing of FreeCAD is loaded before a read
+def _shapes(path):
+    """The ``shapes`` module, once FreeCAD is known to import (else a one-line InputError naming ``path``)."""
+    from freecad_voxinspect.common.errors import InputError, VoxInspectError
+
+    try:
+        import_freecad()
+    except VoxInspectError as exc:
+        raise InputError(f"{exc}, or give a .npz nominal", path=path) from None
+    from freecad_voxinspect.workbench.app import shapes  # at call time: FreeCAD is loaded only to read a file
 
     return shapes
 
 
 def register_readers() -> None:
     """Register STEP/BREP/IGES/FCStd/``builtin:`` readers (``shapes``) with :mod:`freecad_voxinspect.nominal.readers`
-    and FreeCAD's child reads with :mod:`freecad_voxinspect.common.cadguard`; idempotent."""
+    and FreeCAD's child reads with :mod:`freecad_voxinspect.common.cadguard`; idempotent. Also the entry point
+    ``freecad_voxinspect.readers`` (``pyproject.toml``) the core calls in a process that never imported the shell."""
     from freecad_voxinspect.common import cadguard
     from freecad_voxinspect.nominal import readers
 
-    readers.register("nominal", CAD_KEYS, lambda path, object_name=None, deflection=0.02: _shapes().load_nominal(
+    readers.register("nominal", CAD_KEYS, lambda path, object_name=None, deflection=0.02: _shapes(path).load_nominal(
         path, object_name=object_name, deflection=deflection), provider=__name__)
-    readers.register("faces", CAD_KEYS, lambda path: _shapes()._face_count(path), provider=__name__)
-    readers.register("plan", (".fcstd",), lambda path: _shapes()._fcstd_plan(path), provider=__name__)
+    readers.register("faces", CAD_KEYS, lambda path: _shapes(path)._face_count(path), provider=__name__)
+    readers.register("plan", (".fcstd",), lambda path: _shapes(path)._fcstd_plan(path), provider=__name__)
     for reader in cadguard.SHELL_READERS:
-        cadguard.register_reader(reader, lambda name, path: _shapes()._child_read(name, path),
-                                 preload=lambda: _shapes()._part(), provider=__name__)
+        cadguard.register_reader(reader, lambda name, path: _shapes(path)._child_read(name, path),
+                                 preload=lambda: _shapes(None)._part(), provider=__name__)
 
 
 register_readers()
