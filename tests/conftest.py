@@ -89,6 +89,7 @@ def pytest_ignore_collect(collection_path, config):
     return None
 
 
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects by marker
 def pytest_collection_modifyitems(config, items):
     """Tests using a FreeCAD fixture are marked ``freecad``; with FreeCAD blocked the marked tests are skipped."""
     for item in items:
