@@ -38,6 +38,8 @@ REPO = Path(__file__).resolve().parents[1]
 CTC01 = REPO / "tests" / "data" / "nist-pmi" / "nist_ctc_01_asme1_ap242-e1.stp"
 FACE = re.compile(r"\bFace\d+\b")
 
+pytestmark = pytest.mark.freecad  # needs FreeCAD (the shell's readers, Part, a document)
+
 
 # --- inputs: the demo lever (pin 1 moulded Ø1.97) and NIST CTC-01 with its PMI, each inspected once -------------
 

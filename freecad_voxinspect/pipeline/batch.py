@@ -30,7 +30,6 @@ import importlib
 import json
 import logging
 import os
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from freecad_voxinspect.common.errors import InputError, VoxInspectError
+from freecad_voxinspect.common.interpreter import python_executable  # noqa: F401  (also this module's API)
 from freecad_voxinspect.common.progress import Cancelled, ProgressFn, null_progress
 from freecad_voxinspect.report.summary import CavityOutcome, Summary, summarize
 
@@ -143,11 +143,16 @@ def _jsonable(obj):
 
 
 def inspect_cavity(inspect_fn, cad: str, scan: str, plan: str | None, seed: int,
-                   progress: ProgressFn = null_progress) -> tuple:
+                   progress: ProgressFn = null_progress, readers: tuple = ()) -> tuple:
     """Inspect one cavity (runs in a worker): ``(results | None, error | None, seconds)``; never raises
-    except :class:`Cancelled`."""
+    except :class:`Cancelled`. ``readers``: the modules that registered CAD readers in the batch process
+    (:func:`freecad_voxinspect.nominal.readers.providers`), imported first in a fresh worker."""
     t0 = time.perf_counter()
     try:
+        if readers:
+            from freecad_voxinspect.nominal.readers import load_providers
+
+            load_providers(readers)
         fn = _resolve_inspect(inspect_fn)
         results = fn(cad, scan, plan, seed=seed, progress=progress)
         if not isinstance(results, dict):
@@ -204,19 +209,6 @@ def _init_worker(parent_pid: int | None = None) -> None:
         _watch_parent(parent_pid)
 
 
-def python_executable() -> str:
-    """A Python interpreter for worker processes (inside FreeCAD ``sys.executable`` is FreeCAD itself)."""
-    exe = sys.executable or ""
-    if os.path.basename(exe).lower().startswith("python"):
-        return exe
-    venv = Path(__file__).resolve().parents[2] / ".venv" / "bin" / "python"
-    for cand in (str(venv), shutil.which(f"python{sys.version_info.major}.{sys.version_info.minor}"),
-                 shutil.which("python3")):
-        if cand and os.path.exists(cand):
-            return cand
-    raise VoxInspectError("no Python interpreter found for the worker processes; use workers=0")
-
-
 def _process_pool(workers: int) -> cf.ProcessPoolExecutor:
     import multiprocessing
 
@@ -246,7 +238,10 @@ def _dask_executor(scheduler):
 
 def _run_parallel(executor, tasks: list, inspect_fn, on_done) -> list:
     """Submit all tasks, call ``on_done`` as each completes; returns the tasks whose worker died."""
-    futures = {executor.submit(inspect_cavity, inspect_fn, *t[1:]): t for t in tasks}
+    from freecad_voxinspect.nominal.readers import providers
+
+    prov = providers()
+    futures = {executor.submit(inspect_cavity, inspect_fn, *t[1:], readers=prov): t for t in tasks}
     broken = []
     try:
         for fut in cf.as_completed(futures):
@@ -304,7 +299,9 @@ def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: Pro
     for task in sorted(t for t in broken if t[0] not in done):
         single = _process_pool(1)
         try:
-            res = single.submit(inspect_cavity, inspect_fn, *task[1:]).result()
+            from freecad_voxinspect.nominal.readers import providers
+
+            res = single.submit(inspect_cavity, inspect_fn, *task[1:], readers=providers()).result()
         except cf.process.BrokenProcessPool:
             res = (None, "the inspection crashed the worker process (segmentation fault or out of memory)", 0.0)
         finally:
@@ -319,7 +316,7 @@ def _load_cad_and_plan(cad: Path, plan: Path | None) -> tuple:
     client) — the workers then report the problem per cavity."""
     the_plan = nominal = None
     try:
-        from freecad_voxinspect.workbench.app.shapes import load_nominal
+        from freecad_voxinspect.nominal.readers import load_nominal
 
         nominal = load_nominal(cad)
     except VoxInspectError:

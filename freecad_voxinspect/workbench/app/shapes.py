@@ -365,3 +365,37 @@ def load_nominal(path, object_name: Optional[str] = None, deflection: float = 0.
     spec = str(path)
     name = spec[len(BUILTIN_PREFIX):] if spec.startswith(BUILTIN_PREFIX) else Path(spec).stem
     return nominal_from_shape(load_shape(path, object_name=object_name), name=name, deflection=deflection)
+
+
+# ------------------------------------------------------------------------- the readers the core calls
+# (registered, lazily bound, by ``workbench.app.register_readers`` when the shell's package is imported)
+def _face_count(path) -> int:
+    """Faces ``Face1…FaceN`` of a CAD file in FreeCAD's numbering (``Shape.Faces``)."""
+    return len(load_shape(path).Faces)
+
+
+def _fcstd_plan(path):
+    """The plan in an FCStd's "Inspection plan" group (guarded read: entity bombs, crashes and hangs of
+    FreeCAD's reader become an InputError)."""
+    from freecad_voxinspect.common.cadguard import guard
+    from freecad_voxinspect.workbench.app.plan_objects import read_fcstd_plan
+
+    p = Path(str(path))
+    if p.is_file():
+        guard(p, "fcstd")
+    return read_fcstd_plan(path)
+
+
+def _child_read(reader: str, path: str) -> int:
+    """The guarded child read of :mod:`~freecad_voxinspect.common.cadguard`: read ``path`` as this process would."""
+    FreeCAD = import_freecad()
+    Part = _part()
+    if reader == "freecad":
+        return len(Part.read(path).Faces)
+    try:
+        doc = FreeCAD.openDocument(path, True)
+    except TypeError:
+        doc = FreeCAD.openDocument(path)
+    n = sum(len(o.Shape.Faces) for o in doc.Objects if o.isDerivedFrom("Part::Feature"))
+    FreeCAD.closeDocument(doc.Name)
+    return n
