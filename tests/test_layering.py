@@ -30,9 +30,9 @@ SHELL = (f"{NAME}.workbench", f"{NAME}.freecad")
 #: entry layers: they may import the shell (at call time) to register its readers
 ENTRY = (f"{NAME}.cli", f"{NAME}.demo")
 QT = ("PySide", "PySide2", "PySide6", "PyQt5", "PyQt6", "shiboken2", "shiboken6")
-#: cycles of the workbench that are being removed (issue #14, the shell's part): reported, not yet fatal
-KNOWN_WORKBENCH_CYCLES = ({"workbench.app.document", "workbench.gui.viewproviders"},
-                          {"workbench.gui.commands", "workbench.gui.scanplan_panel"})
+#: the one app module allowed Qt, and only QtCore inside a function: TechDraw 1.x delivers its projections through
+#: Qt's event loop, so the headless drawing pumps it (no widget, no gui module)
+QT_CORE_ALLOWED = {f"{NAME}.workbench.app.drawing"}
 
 
 def module_name(path: Path) -> str:
@@ -203,8 +203,6 @@ def test_no_import_cycle_in_the_core():
     assert not core and not mixed, "import cycles:\n" + "\n".join(_describe(c, graph) for c in core + mixed)
 
 
-@pytest.mark.xfail(strict=False, reason="workbench cycles being removed by the shell's part of #14: "
-                   "document <-> viewproviders, commands <-> scanplan_panel")
 def test_no_import_cycle_in_the_workbench():
     graph, comps = _cycles()
     shell = [c for c in comps if not any(is_core(m) for m in c)]
@@ -216,17 +214,6 @@ def test_the_cycle_finder_finds_a_cycle():
     assert strongly_connected({"a": {"b": 1}, "b": {}}) == []
 
 
-def test_workbench_cycles_are_only_the_known_ones():
-    """Whatever workbench cycles remain are among those being removed (a new one fails here)."""
-    graph, comps = _cycles()
-    known = [{f"{NAME}.{m}" for m in c} for c in KNOWN_WORKBENCH_CYCLES]
-    for comp in comps:
-        if any(is_core(m) for m in comp):
-            continue
-        covered = set().union(*[k for k in known if k <= set(comp)]) if known else set()
-        assert covered == set(comp), "new workbench import cycle: " + _describe(comp, graph)
-
-
 # ------------------------------------------------------------------------------------------------ (c)
 def _app_gui_imports(at_import: bool) -> list:
     bad = []
@@ -234,7 +221,8 @@ def _app_gui_imports(at_import: bool) -> list:
         if not name.startswith(f"{NAME}.workbench.app"):
             continue
         for target, line, top in imports_of(path, name, with_level=True):
-            if top == at_import and (target.startswith(f"{NAME}.workbench.gui") or target.split(".")[0] in QT):
+            qt = target.split(".")[0] in QT and not (not top and name in QT_CORE_ALLOWED)
+            if top == at_import and (target.startswith(f"{NAME}.workbench.gui") or qt):
                 bad.append(f"{path.relative_to(REPO)}:{line} imports {target}")
     return sorted(set(bad))
 
@@ -244,8 +232,6 @@ def test_workbench_app_never_imports_gui_or_qt_at_import_time():
     assert not bad, "workbench/app imports gui / Qt when imported:\n" + "\n".join(bad)
 
 
-@pytest.mark.xfail(strict=False, reason="call-time gui/Qt imports in workbench/app (api -> results_view, "
-                   "surface_map; document -> viewproviders; drawing, preferences -> PySide): the shell's part of #14")
 def test_workbench_app_never_imports_gui_or_qt_even_at_call_time():
     bad = _app_gui_imports(at_import=False)
     assert not bad, "workbench/app imports gui / Qt inside functions:\n" + "\n".join(bad)
