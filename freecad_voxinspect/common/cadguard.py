@@ -417,7 +417,10 @@ def _child_main(argv) -> int:
     reader, path, *provider_modules = argv
     try:
         load_providers(provider_modules)  # a spawned child: the readers the parent had registered
-        n = _read(reader, path)
+        # run as ``python -m``, this module is ``__main__``; the providers registered into the package's module
+        from freecad_voxinspect.common import cadguard as registered
+
+        n = registered._read(reader, path)
     except Exception as exc:  # a Python-level error of the reader: reported, the parent makes it an InputError
         msg = " ".join(str(exc).split()) or type(exc).__name__
         os.write(1, f"\n{_ERR} {msg[:300]}\n".encode("utf-8", "replace"))  # fd 1: sys.stdout may be redirected
