@@ -12,7 +12,7 @@ from freecad_voxinspect.common import options
 from freecad_voxinspect.common.errors import InputError
 from freecad_voxinspect.common.outputs import atomic_write, check_outputs, csv_text, write_text
 from freecad_voxinspect.common.progress import cli_progress
-from freecad_voxinspect.common.vocabulary import INSTRUMENT_U
+from freecad_voxinspect.common.vocabulary import ALIGN_MODES, INSTRUMENT_U
 
 CSV_COLUMNS = ("id", "characteristic", "features", "nominal", "lower", "upper", "value", "uncertainty", "verdict",
                "reason", "points_used")
@@ -32,6 +32,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help=f"instrument uncertainty term in mm (default {INSTRUMENT_U:g}, the thesis' laser)")
     p.add_argument("--edge-margin", type=options.finite_float(0, 100), default=0.15,
                    help="points closer to a face edge are ignored (mm)")
+    p.add_argument("--align", choices=ALIGN_MODES, default="datums",
+                   help="frame of the datum-referenced characteristics: datums (default; each in its own datum "
+                        "reference frame fitted to the scan) or bestfit (the best-fit alignment of the whole scan)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
 
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     with cli_progress("inspect", enabled=not args.quiet) as progress:
         result = inspect_files(args.cad, args.scan, args.plan, seed=args.seed, progress=progress,
                                scan_units=args.scan_units, instrument=args.instrument_u,
-                               edge_margin=args.edge_margin)
+                               edge_margin=args.edge_margin, align=args.align)
     write_text(outs["--out"], json.dumps(result, indent=1, default=float), field="--out")
     if "--csv" in outs:
         write_csv(outs["--csv"], result)

@@ -107,3 +107,7 @@ VERDICT_MARKS = {ACCEPT: "\u2713", REJECT: "\u2717", UNDECIDED: "?", NOT_MEASURE
 # ---------------------------------------------------------------------------------------------- the U default
 INSTRUMENT_U = 0.0039
 """Default instrument term: expanded uncertainty (k = 2) of the laser, mm (3.9 µm, the thesis' Nikon LC15Dx)."""
+
+#: the frame datum-referenced characteristics are evaluated in (``voxinspect inspect --align``, ``api.inspect``):
+#: "datums" — each in its own datum reference frame fitted to the scan; "bestfit" — the best-fit pose of the scan
+ALIGN_MODES = ("datums", "bestfit")

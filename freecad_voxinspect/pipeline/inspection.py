@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from freecad_voxinspect.register.align import align, screen_outliers
+from freecad_voxinspect.register.align import align as align_scan
+from freecad_voxinspect.register.align import screen_outliers
 from freecad_voxinspect.measure.decide import NOT_MEASURED, SEVERITY, decide_characteristic, worst_verdict
-from freecad_voxinspect.common.errors import InspectionError, VoxInspectError
+from freecad_voxinspect.common.errors import InputError, InspectionError, VoxInspectError
+from freecad_voxinspect.common.vocabulary import ALIGN_MODES
 from freecad_voxinspect.register.match import match_faces
 from freecad_voxinspect.measure import INSTRUMENT_U, FacePoints, measure_characteristic
 from freecad_voxinspect.measure.bonus import material_condition, zone_limit
@@ -111,6 +113,28 @@ def _face_points(nominal: Nominal, name: str, matches: dict, cad_points: np.ndar
     if m is None or m.reason:
         return None
     return FacePoints(name, face.kind, face.params, cad_points[m.points])
+
+
+def on_nominal_surface(fp: FacePoints) -> FacePoints:
+    """The datum feature at its CAD place (``--align bestfit``): its points projected onto the nominal plane or
+    cylinder, so a datum frame built from them is the CAD frame of the best-fit pose. Other kinds unchanged
+    (a datum frame takes planes and cylinders only)."""
+    pts = np.asarray(fp.points, dtype=np.float64)
+    if fp.kind == "plane":
+        n = np.asarray(fp.params["normal"], float)
+        n = n / np.linalg.norm(n)
+        pts = pts - np.outer((pts - np.asarray(fp.params["point"], float)) @ n, n)
+    elif fp.kind == "cylinder":
+        a = np.asarray(fp.params["axis"], float)
+        a = a / np.linalg.norm(a)
+        c = np.asarray(fp.params["center"], float)
+        foot = c + np.outer((pts - c) @ a, a)
+        radial = pts - foot
+        r = np.linalg.norm(radial, axis=1)
+        ok = r > 1e-12
+        pts = pts.copy()
+        pts[ok] = foot[ok] + radial[ok] * (float(fp.params["radius"]) / r[ok])[:, None]
+    return FacePoints(fp.name, fp.kind, fp.params, pts)
 
 
 def _datum_faces(ch, plan) -> list:
@@ -288,7 +312,7 @@ def _badness(ch, value: float, lo: float, hi: float) -> float:
 
 
 def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, seed: int = 0,
-                 instrument: float = INSTRUMENT_U) -> list:
+                 instrument: float = INSTRUMENT_U, align: str = "datums") -> list:
     """Measure and decide every characteristic; returns the results.json characteristic entries.
 
     A characteristic on n features (an n× pattern, both sides of a width) is evaluated per feature instance
@@ -332,7 +356,10 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
                 reasons.append(f"datum {label} has no valid face in the CAD" + (f" ({', '.join(bad)})" if bad else ""))
                 continue
             if label not in datum_memo:
-                datum_memo[label] = _datum_feature(label, _groups(nominal, faces), nominal, feature_points)
+                fp, why = _datum_feature(label, _groups(nominal, faces), nominal, feature_points)
+                if fp is not None and align == "bestfit":
+                    fp = on_nominal_surface(fp)
+                datum_memo[label] = fp, why
             fp, why = datum_memo[label]
             if fp is None:
                 reasons.append(why)
@@ -387,6 +414,8 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
         worst = max(measured, key=lambda r: (SEVERITY[r["verdict"]], _badness(ch, r["value"], lo, hi)),
                     default=None)
         methods = dict(worst["methods"]) if worst is not None else {}
+        if datums:
+            methods["alignment"] = align  # the frame it was evaluated in: its own DRF, or the best-fit pose
         unseen = sorted({f for r in results for f in r["unseen"]}, key=lambda n: int(n[4:]))
         if unseen:
             methods["unseen_faces"] = unseen
@@ -410,11 +439,19 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
 
 def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instrument: float = INSTRUMENT_U,
             band: float | None = None, edge_margin: float = 0.15, scan_units: str = "auto", scan_name: str = "",
-            part_name: str | None = None, segment_options: dict | None = None,
+            part_name: str | None = None, segment_options: dict | None = None, align: str = "datums",
             progress: ProgressFn = null_progress) -> dict:
-    """Inspect one scan against the nominal and the plan; returns the ``results.json`` document."""
+    """Inspect one scan against the nominal and the plan; returns the ``results.json`` document.
+
+    ``align`` (:data:`ALIGN_MODES`): "datums" evaluates every datum-referenced characteristic in its own datum
+    reference frame fitted to the scan's datum features (ISO 5459, what GD&T asks for); "bestfit" evaluates
+    everything in the best-fit alignment of the whole scan to the CAD (the datum features taken at their CAD
+    place). The scan is best-fit aligned in both modes; ``alignment.method`` in the results says which frame
+    the characteristics were evaluated in."""
     from freecad_voxinspect.common.options import check_number
 
+    if align not in ALIGN_MODES:
+        raise InputError(f"unknown alignment '{align}' (use {' or '.join(ALIGN_MODES)})", field="align")
     instrument = check_number(instrument, "instrument", min=0)  # NaN/negative U would accept anything
     edge_margin = check_number(edge_margin, "edge_margin", min=0)
     if band is not None:
@@ -452,7 +489,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
     if screening.keep is not None:
         result["outliers_removed"] = screening.removed
     try:
-        alignment = align(points, seg, nominal, samples, toleranced, seed=seed, sigma=screening.sigma or None,
+        alignment = align_scan(points, seg, nominal, samples, toleranced, seed=seed, sigma=screening.sigma or None,
                           progress=scaled(progress, 0.45, 0.75))
     except InspectionError as exc:
         alignment = None
@@ -470,6 +507,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
     else:
         result["alignment"] = {"matrix": None, "rms": None, "notes": [failure]}
         warnings.append(failure)
+    result["alignment"]["method"] = align
     progress(0.75, "match")
     clusters_json = [c.to_json() for c in seg.clusters]
     if alignment_ok:
@@ -484,7 +522,7 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
             cj["face"] = name
         t = lap("match", t)
         progress(0.85, "measure")
-        chars = measure_plan(plan, nominal, matches, cad_points, seed, instrument) if plan is not None else []
+        chars = measure_plan(plan, nominal, matches, cad_points, seed, instrument, align=align) if plan is not None else []
         result["faces"] = {k: {"points": int(len(m.points)), "clusters": list(m.clusters), "reason": m.reason}
                            for k, m in matches.items()}
     else:

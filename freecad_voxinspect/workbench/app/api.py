@@ -123,7 +123,8 @@ def _scan_input(scan) -> tuple:
     return read_cloud(Path(scan)), str(scan)
 
 
-def _run(nominal_obj, scan, plan, seed: int, progress: ProgressFn, segment_options: dict | None = None) -> tuple:
+def _run(nominal_obj, scan, plan, seed: int, progress: ProgressFn, segment_options: dict | None = None,
+         align: str = "datums") -> tuple:
     from freecad_voxinspect.workbench.app.settings import settings
     from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
     from freecad_voxinspect.pipeline.inspection import inspect as core_inspect
@@ -140,16 +141,17 @@ def _run(nominal_obj, scan, plan, seed: int, progress: ProgressFn, segment_optio
                          field="segment_options")
     segment_options = {**defaults, **(segment_options or {})}
     results = core_inspect(nominal, points, plan, seed=seed, instrument=prefs["instrument_u"], scan_name=str(label),
-                           part_name=nominal_obj.Label, segment_options=segment_options,
+                           part_name=nominal_obj.Label, segment_options=segment_options, align=align,
                            progress=scaled(progress, 0.1, 0.95))
     results["scan"] = label
     results.setdefault("part", nominal_obj.Label)
     return results, points, nominal
 
 
-def run_inspection(nominal_obj, scan, plan, *, seed: int = 0, progress: ProgressFn = null_progress) -> dict:
+def run_inspection(nominal_obj, scan, plan, *, seed: int = 0, align: str = "datums",
+                   progress: ProgressFn = null_progress) -> dict:
     """The results dict (inspect format) for a part object, a scan (path or scan object) and a resolved plan."""
-    return _run(nominal_obj, scan, plan, seed, progress)[0]
+    return _run(nominal_obj, scan, plan, seed, progress, align=align)[0]
 
 
 def segment_scan(scan, options: dict | None = None, *, seed: int = 0, progress: ProgressFn = null_progress) -> tuple:
@@ -181,7 +183,7 @@ def deviations(nominal, points, results: dict) -> tuple | None:
 
 
 def inspect(doc, nominal_obj, scan_path, plan=None, *, name: str | None = None, seed: int = 0,
-            deviation: bool = True, segment_options: dict | None = None,
+            deviation: bool = True, segment_options: dict | None = None, align: str = "datums",
             progress: ProgressFn = null_progress) -> list:
     """Inspect ``nominal_obj`` against the scan and write everything into ``doc``; returns the result objects.
 
@@ -189,14 +191,15 @@ def inspect(doc, nominal_obj, scan_path, plan=None, *, name: str | None = None, 
     plan.json path, a Plan, or None (document plan, else the STEP's PMI); ``name``: the result group (default: the
     scan's file stem, e.g. the cavity); ``deviation``: also add the scan coloured by deviation;
     ``segment_options``: voxels / l2 / bins for the segmentation (default: the preferences), e.g. the values
-    tuned in the Segment panel."""
+    tuned in the Segment panel; ``align``: "datums" (each datum-referenced characteristic in its own datum
+    reference frame fitted to the scan) or "bestfit" (in the best-fit alignment), as ``voxinspect inspect --align``."""
     if doc is None or nominal_obj is None or nominal_obj.Document != doc:
         raise VoxInspectError("inspect: give the document and a part object of that document")
     if not hasattr(nominal_obj, "Shape") or nominal_obj.Shape.isNull():
         raise VoxInspectError(f"{nominal_obj.Label} has no shape to inspect")
     resolved = resolve_plan(doc, nominal_obj, plan)
     results, points, nominal = _run(nominal_obj, scan_path, resolved, seed, scaled(progress, 0.0, 0.9),
-                                    segment_options)
+                                    segment_options, align=align)
     results.setdefault("plan", _plan_label(doc, nominal_obj, plan))
     progress(0.9, "deviation map")
     dev = deviations(nominal, points, results) if deviation else None

@@ -26,6 +26,9 @@ PLAN_AUTO = "document plan / STEP PMI"
 PLAN_FILE = "file…"
 
 
+#: the panel's choices of ``api.inspect(align=...)`` (the CLI's --align), in the order shown
+ALIGN_CHOICES = (("datums", "datum frames"), ("bestfit", "best fit"))
+
 class _Num(QtGui.QTableWidgetItem):
     """A cell that sorts by number (NaN/blank last)."""
 
@@ -211,6 +214,12 @@ class InspectPanel:
         self.cavity.setPlaceholderText("from the scan's name")
         self.cavity.setToolTip("the cavity (result group) name; an earlier result of the same name is replaced")
         fl.addRow("Cavity", self.cavity)
+        self.align = QtGui.QComboBox()
+        for mode, text in ALIGN_CHOICES:
+            self.align.addItem(text, mode)
+        self.align.setToolTip("datum frames: each datum-referenced characteristic in its own datum reference frame "
+                              "fitted to the scan (GD&T); best fit: everything in the best-fit alignment of the scan")
+        fl.addRow("Evaluate in", self.align)
         layout.addLayout(fl)
         self.run_button = QtGui.QPushButton("Run inspection")
         self.run_button.clicked.connect(self.run)
@@ -364,7 +373,8 @@ class InspectPanel:
 
                 raise InputError("no part to inspect in the document")
             return api.inspect(self.doc, part, scan, plan, name=self.cavity.text().strip() or None,
-                               segment_options=self.segment_options(scan), progress=progress)
+                               segment_options=self.segment_options(scan), align=self.align.currentData(),
+                               progress=progress)
 
         objs = self.progress.run(work, "Inspect")
         if objs:
