@@ -55,6 +55,7 @@ def by_id(result):
 def test_datums_mode_follows_the_proud_datum_face(results):
     res = by_id(results["datums"])
     assert results["datums"]["alignment"]["method"] == "datums"
+    assert results["datums"]["alignment"]["pose"] == "bestfit"
     assert res["POS"]["methods"]["alignment"] == "datums"
     assert 2 * SHIFT - 0.015 <= res["POS"]["value"] <= 2 * SHIFT + 0.015
     assert res["POS"]["verdict"] == "reject"

@@ -507,7 +507,8 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
     else:
         result["alignment"] = {"matrix": None, "rms": None, "notes": [failure]}
         warnings.append(failure)
-    result["alignment"]["method"] = align
+    result["alignment"]["method"] = align  # the frame of the datum-referenced characteristics (--align)
+    result["alignment"]["pose"] = "bestfit"  # how the scan was put on the CAD: always the best fit of the whole scan
     progress(0.75, "match")
     clusters_json = [c.to_json() for c in seg.clusters]
     if alignment_ok:
