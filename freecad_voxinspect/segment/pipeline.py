@@ -7,7 +7,9 @@ a 0.8 mm wall) → final assignment and refit → (when > 2 % is left) smooth-fa
 deviation beyond 3σ (a bowed plate, a real shell) take the points that continue them smoothly (refine.grow_smooth)
 → cylinder strips a cone or sphere explains far better are released → (when > 0.5 % is left) the remainder:
 regions by normal continuity, each fitted with the primitives kernels (cone, sphere, torus; planes and cylinders
-the voxel passes missed) or kept as "freeform" (remainder.py). Each stage is timed; the noise σ used by every
+the voxel passes missed) or kept as "freeform" (remainder.py) → cylinders found in pieces take the pieces
+lying on them (a boss joined to a rib: a strip and a ring of flat facets) → fillets between plane clusters
+(fillets.py: the cylinder tangent to both planes, its points split from theirs at the tangency lines). Each stage is timed; the noise σ used by every
 tolerance is estimated from the planar voxels themselves (and, up to 50 000 points, from 10-point neighbourhoods,
 whichever is lower: the voxels of a sparse cloud are too large to be planar), so nothing depends on knowing the
 scanner.
@@ -30,7 +32,7 @@ from freecad_voxinspect.common.arrays import bounds
 from freecad_voxinspect.cloud.io import check_cloud
 from freecad_voxinspect.segment.cluster import cluster_planes, intrinsic_reference_system
 from freecad_voxinspect.segment.cylinders import detect_cylinders
-from freecad_voxinspect.common.errors import SegmentationError
+from freecad_voxinspect.common.errors import SegmentationError, VoxInspectError
 from freecad_voxinspect.segment.fit import axis_distances, orthonormal_basis
 from freecad_voxinspect.segment.localfit import local_fits
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
@@ -273,6 +275,11 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
             labels[r.points] = clusters[-1].id
         clusters, labels = _merge_new_planes(points, clusters, labels, first_new, sigma, l2)
         t = lap("remainder", t)
+        # what the remainder could not place whole: a cylinder found in pieces, fillets between planes
+        clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points)
+        t = lap("absorb_curved", t)
+        clusters, labels = _add_fillets(points, clusters, labels, sigma, min_points)
+        t = lap("fillets", t)
     timings["total"] = time.perf_counter() - t_start
     progress(1.0, "done")
     return Segmentation(len(points), grid, tuple(clusters), labels, irs, thr, sigma, grid.histogram(), timings)
@@ -321,6 +328,152 @@ def _release_curved(points, clusters: list, labels: np.ndarray, sigma: float) ->
     for new_id, c in enumerate(keep):
         relabel[c.id] = new_id
         out.append(replace(c, id=new_id))
+    return out, relabel[labels]
+
+
+ABSORB_SHARE = 0.9     # a smaller cluster joins a cylinder when this share of its points lie on it …
+ABSORB_PART = 0.5     # a cylinder piece (a strip fitted across the part) gives up its points on it from this share
+ABSORB_GAP = 5.0       # … and its points come within this many point spacings of the cylinder's points
+ABSORB_ROUNDS = 8
+ABSORB_FREE = 0.01   # … or (a round) when the unassigned points on it and next to it add this share
+
+
+def _spacing(p: np.ndarray) -> float:
+    """Typical point spacing of ``p``: median nearest-neighbour distance of a ≤ 2000-point stride sample,
+    scaled back by √stride (a strided sample of a surface is √stride times sparser)."""
+    from scipy.spatial import cKDTree
+
+    step = max(1, len(p) // 2000)
+    sub = p[::step]
+    return float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) / np.sqrt(step)
+
+
+def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: float, min_points: int) -> tuple:
+    """A cylinder found in pieces (a boss joined to a rib: one cylinder strip and a ring of flat facets, each
+    within 2σ of its own plane): every smaller plane or cylinder cluster of which ≥ ``ABSORB_SHARE`` of the
+    points lie within 3·max(rms, σ) of a cylinder cluster, and that comes within ``ABSORB_GAP`` point spacings
+    of it, joins it; the cylinder is refit on the union (largest cylinder first, repeated while pieces join)
+    and keeps the union's points within 3·max(rms, σ) of the refit (the rest are left unassigned). Unassigned
+    points on the cylinder and next to its points join it too (they bridge to pieces that do not touch it)."""
+    from scipy.spatial import cKDTree
+
+    from freecad_voxinspect.segment.fit import fit_cylinder
+
+    cyl = sorted((c for c in clusters if c.type == "cylinder" and len(c.points) >= min_points),
+                 key=lambda c: -len(c.points))
+    if not cyl:
+        return clusters, labels
+    members = {c.id: c.points for c in clusters}
+    current = {c.id: c for c in clusters}
+    gone = set()
+    changed = False
+    for c0 in cyl:
+        if c0.id in gone:
+            continue
+        c = current[c0.id]
+        for _ in range(ABSORB_ROUNDS):
+            own = points[members[c.id]]
+            tol = 3.0 * max(c.rms, sigma)
+            tree = cKDTree(own[:: max(1, len(own) // 20000)])
+            gap = ABSORB_GAP * _spacing(own) * np.sqrt(max(1, len(own) // 20000))
+            joins = []
+            for o in clusters:
+                if o.id == c.id or o.id in gone or o.type not in ("plane", "cylinder") \
+                        or len(members[o.id]) >= len(members[c.id]):
+                    continue
+                po = points[members[o.id][:: max(1, len(members[o.id]) // 2000)]]
+                res = np.abs(axis_distances(po, c.axis_point, c.axis) - c.radius)
+                share = np.mean(res <= tol)
+                if share < (ABSORB_PART if o.type == "cylinder" else ABSORB_SHARE):
+                    continue
+                if tree.query(po, k=1, distance_upper_bound=gap)[0].min() > gap:
+                    continue
+                joins.append(o.id)
+            # and the unassigned points on it next to it (they bridge to pieces that do not touch it)
+            free = np.flatnonzero(labels < 0)
+            free = free[np.abs(axis_distances(points[free], c.axis_point, c.axis) - c.radius) <= tol]
+            if len(free):
+                free = free[tree.query(points[free], k=1, distance_upper_bound=gap)[0] <= gap]
+            if not joins and len(free) < max(1, ABSORB_FREE * len(own)):
+                break
+            taken = []
+            for j in joins:  # a whole piece, or a cylinder piece's points on this cylinder (the rest stays)
+                pj = members[j]
+                on = np.abs(axis_distances(points[pj], c.axis_point, c.axis) - c.radius) <= tol
+                if on.mean() >= ABSORB_SHARE:
+                    on[:] = True
+                taken.append(pj[on])
+                members[j] = pj[~on]
+            idx = np.sort(np.concatenate([members[c.id], free] + taken))
+            try:
+                f = fit_cylinder(points[idx], c.axis, c.axis_point, c.radius, max_points=10_000)
+            except VoxInspectError:
+                break
+            keep = np.abs(f.residuals) <= 3.0 * max(f.rms, sigma)
+            labels[idx[~keep]] = -1
+            idx = idx[keep]
+            labels[idx] = c.id
+            for j in joins:
+                if len(members[j]) < min_points:
+                    labels[members[j]] = -1
+                    gone.add(j)
+                    members[j] = np.zeros(0, dtype=np.int64)
+            f = fit_cylinder(points[idx], f.axis, f.center, f.radius, max_points=10_000)
+            members[c.id] = idx
+            c = replace(c, points=idx, axis_point=f.center, axis=f.axis, radius=float(f.radius), rms=float(f.rms))
+            current[c.id] = c
+            changed = True
+    if not changed:
+        return clusters, labels
+    out, relabel = [], np.full(len(clusters) + 1, -1, dtype=np.int32)
+    for c in clusters:
+        if c.id in gone:
+            continue
+        c = current[c.id]
+        if len(members[c.id]) != len(c.points):  # a cylinder piece that gave up its points on a larger one
+            idx = members[c.id]
+            try:
+                f = fit_cylinder(points[idx], c.axis, c.axis_point, c.radius, max_points=10_000)
+                c = replace(c, points=idx, axis_point=f.center, axis=f.axis, radius=float(f.radius),
+                            rms=float(f.rms))
+            except VoxInspectError:
+                c = replace(c, points=idx)
+        relabel[c.id] = len(out)
+        out.append(replace(c, id=len(out)))
+    labels = relabel[labels]
+    for c in out:   # the union's points (a joined piece's off-surface points were unlabelled above)
+        labels[c.points] = c.id
+    return out, labels
+
+
+def _add_fillets(points, clusters: list, labels: np.ndarray, sigma: float, min_points: int) -> tuple:
+    """Fillets between plane clusters (``segment.fillets``) as cylinder clusters; clusters left with fewer than
+    ``min_points`` points (scraps of a fillet) are dropped, their last points unassigned."""
+    from freecad_voxinspect.segment.fillets import detect_fillets
+
+    found = detect_fillets(points, clusters, labels, sigma, min_points)
+    if not found:
+        return clusters, labels
+    labels = labels.copy()
+    empty = np.zeros(0, dtype=np.int64)
+    new_ids = []
+    for idx, centre, axis, radius, rms in found:
+        cid = len(clusters) + len(new_ids)
+        labels[idx] = cid
+        new_ids.append(Cluster(cid, "cylinder", idx, empty, rms, axis_point=centre, axis=axis, radius=radius))
+    clusters = list(clusters) + new_ids
+    sizes = np.bincount(labels[labels >= 0], minlength=len(clusters))
+    out, relabel = [], np.full(len(clusters) + 1, -1, dtype=np.int32)
+    order = stable_order(labels.astype(np.int64) + 1)
+    bounds_ = np.searchsorted(labels[order], np.arange(len(clusters) + 1))
+    for c in clusters:
+        if sizes[c.id] < min_points:
+            continue
+        idx = order[bounds_[c.id]:bounds_[c.id + 1]]
+        if len(idx) != len(c.points):   # gave points to a fillet
+            c = replace(c, points=idx)
+        relabel[c.id] = len(out)
+        out.append(replace(c, id=len(out)))
     return out, relabel[labels]
 
 
