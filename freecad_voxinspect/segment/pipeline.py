@@ -374,24 +374,23 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
         for _ in range(ABSORB_ROUNDS):
             own = points[members[c.id]]
             tol = 3.0 * max(c.rms, sigma)
-            tree = cKDTree(own[:: max(1, len(own) // 20000)])
-            gap = ABSORB_GAP * _spacing(own) * np.sqrt(max(1, len(own) // 20000))
-            joins = []
+            pieces = []
             for o in clusters:
                 if o.id == c.id or o.id in gone or o.type not in ("plane", "cylinder") \
                         or len(members[o.id]) >= len(members[c.id]):
                     continue
                 po = points[members[o.id][:: max(1, len(members[o.id]) // 2000)]]
                 res = np.abs(axis_distances(po, c.axis_point, c.axis) - c.radius)
-                share = np.mean(res <= tol)
-                if share < (ABSORB_PART if o.type == "cylinder" else ABSORB_SHARE):
-                    continue
-                if tree.query(po, k=1, distance_upper_bound=gap)[0].min() > gap:
-                    continue
-                joins.append(o.id)
+                if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" else ABSORB_SHARE):
+                    pieces.append((o.id, po))
             # and the unassigned points on it next to it (they bridge to pieces that do not touch it)
             free = np.flatnonzero(labels < 0)
             free = free[np.abs(axis_distances(points[free], c.axis_point, c.axis) - c.radius) <= tol]
+            if not pieces and len(free) < max(1, ABSORB_FREE * len(own)):
+                break   # (the proximity test below only removes candidates)
+            tree = cKDTree(own[:: max(1, len(own) // 20000)])
+            gap = ABSORB_GAP * _spacing(own) * np.sqrt(max(1, len(own) // 20000))
+            joins = [j for j, po in pieces if tree.query(po, k=1, distance_upper_bound=gap)[0].min() <= gap]
             if len(free):
                 free = free[tree.query(points[free], k=1, distance_upper_bound=gap)[0] <= gap]
             if not joins and len(free) < max(1, ABSORB_FREE * len(own)):
