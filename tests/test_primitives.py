@@ -259,7 +259,7 @@ def test_frame_and_mad_are_one_helper_each():
     from freecad_voxinspect.common.arrays import mad_scale, orthonormal_frame
     from freecad_voxinspect.measure.filtering import robust_sigma
     from freecad_voxinspect.measure.fitting import frame
-    from freecad_voxinspect.segment.fit import orthonormal_basis
+    from freecad_voxinspect.segment.pipeline import orthonormal_basis
 
     w = np.array([0.3, -0.5, 0.8])
     e1, e2 = orthonormal_frame(w)

@@ -18,7 +18,8 @@ from scipy.spatial import cKDTree
 
 from freecad_voxinspect.common.arrays import mad_scale
 from freecad_voxinspect.common.errors import VoxInspectError
-from freecad_voxinspect.segment.fit import axis_distances, fit_cylinder, fit_plane
+from freecad_voxinspect.primitives.cylinder import axis_distances, fit_cylinder
+from freecad_voxinspect.primitives.plane import fit_plane
 from freecad_voxinspect.nominal.faces import Nominal, NominalFace
 from freecad_voxinspect.nominal.sampling import SurfaceSamples
 from freecad_voxinspect.segment.voxel import stable_order

@@ -33,7 +33,8 @@ from freecad_voxinspect.cloud.io import check_cloud
 from freecad_voxinspect.segment.cluster import cluster_planes, intrinsic_reference_system
 from freecad_voxinspect.segment.cylinders import detect_cylinders
 from freecad_voxinspect.common.errors import SegmentationError, VoxInspectError
-from freecad_voxinspect.segment.fit import axis_distances, orthonormal_basis
+from freecad_voxinspect.common.arrays import orthonormal_frame as orthonormal_basis
+from freecad_voxinspect.primitives.cylinder import axis_distances
 from freecad_voxinspect.segment.localfit import local_fits
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
 from freecad_voxinspect.segment.remainder import detect_remainder
@@ -357,7 +358,7 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
     points on the cylinder and next to its points join it too (they bridge to pieces that do not touch it)."""
     from scipy.spatial import cKDTree
 
-    from freecad_voxinspect.segment.fit import fit_cylinder
+    from freecad_voxinspect.primitives.cylinder import fit_cylinder
 
     cyl = sorted((c for c in clusters if c.type == "cylinder" and len(c.points) >= min_points),
                  key=lambda c: -len(c.points))
@@ -483,7 +484,7 @@ def _merge_new_planes(points, clusters: list, labels: np.ndarray, first_new: int
     other's plane, and its points within 5 point spacings of the other's."""
     from scipy.spatial import cKDTree
 
-    from freecad_voxinspect.segment.fit import fit_plane
+    from freecad_voxinspect.primitives.plane import fit_plane
 
     planes = [c for c in clusters if c.type == "plane"]
     piece = 0.05 * len(labels)  # and the pieces the voxel passes left (small planes)

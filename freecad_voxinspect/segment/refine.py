@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from freecad_voxinspect.common.errors import VoxInspectError
-from freecad_voxinspect.segment.fit import axis_distances, fit_cylinder, fit_plane
+from freecad_voxinspect.primitives.cylinder import axis_distances, fit_cylinder
+from freecad_voxinspect.primitives.plane import fit_plane
 from freecad_voxinspect.segment.voxel import VoxelGrid, stable_order
 
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=np.int64)
