@@ -36,6 +36,19 @@ def _records(tree: Path, name: str) -> list:
     return json.loads(p.read_text()) if p.is_file() else []
 
 
+def _same(a, b, rel: float = 1e-6) -> bool:
+    """Equal results: the same keys and verdicts, numbers within ``rel`` (re-ordered arithmetic) or 1e-9 mm."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k], rel) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y, rel) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return abs(a - b) <= max(1e-9, rel * max(abs(a), abs(b)))
+    if a != b:
+        print(f"  differs: {a!r} vs {b!r}", file=sys.stderr)
+    return a == b
+
+
 def _best(store: dict, key: tuple, value) -> None:
     if value is not None and (key not in store or value < store[key]):
         store[key] = value
@@ -76,7 +89,7 @@ def main() -> int:
                 "|---|---|---:|---:|---:|---:|---|"]
         for key in sorted({k[:3] for k in times}):
             b, a = times.get(key + ("before",)), times.get(key + ("after",))
-            same[key] = results["before"].get(key) == results["after"].get(key)
+            same[key] = _same(results["before"].get(key), results["after"].get(key))
             ratio = f"{a / b:.2f}" if a and b else "—"
             rows.append(f"| {key[0]} | {key[1]} | {key[2]:,} | {b or float('nan'):.3f} | {a or float('nan'):.3f} | "
                         f"{ratio} | {'yes' if same[key] else 'NO'} |")
