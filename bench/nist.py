@@ -47,6 +47,12 @@ def part_files(names: str = "") -> list:
     return [f for f in files if not wanted or any(w in f.name for w in wanted)]
 
 
+def size_label(n: int) -> str:
+    """2000000 → ``2e6``, 2500000 → ``2.5e6`` (file names)."""
+    e = int(math.floor(math.log10(n)))
+    return f"{n / 10 ** e:g}e{e}"
+
+
 # ---------------------------------------------------------------------------------------------- workers
 
 def gen_worker(argv: list) -> int:
@@ -104,7 +110,7 @@ def inspect_worker(argv: list) -> int:
 
 def cloud(cad: Path, target: int, regenerate: bool, timeout: float) -> dict:
     """The manifest of the cached scan of ``cad`` (generated in a measured worker when missing or stale)."""
-    stem = f"nist_{cad.stem}_{common.size_label(target)}"
+    stem = f"{cad.stem}_{size_label(target)}"  # NIST names start with nist_
     ply, mfile = common.CLOUDS / f"{stem}.ply", common.CLOUDS / f"{stem}.json"
     want = {"cad": cad.name, "target": int(target), "sigma": common.SIGMA, "outliers": common.OUTLIERS,
             "seed": common.SEED, "generator": GENERATOR}
