@@ -11,8 +11,10 @@ file's own PMI) does — ``inspect_files`` + writing results.json — so wall ti
 inspection's. Reported per part: the stage times of ``results["timings"]``, file → results.json (in-process), the
 whole process, CPU, peak RSS; the counts of characteristics measured / not measured / accepted / rejected /
 undecided / info, how many verdicts are *right* for a perfect part (accept, or info for a basic / reference /
-limitless value) and the largest |value − nominal| of a size (diameter, radius, distance; every instance) in µm:
-the part is perfect, so any reject is a wrong verdict and the size error is the measurement error.
+limitless value) and the largest |value − true| of a size (diameter, radius, distance; every instance) in µm,
+true being the CAD model's own size where it is a cylinder radius or a plane-to-plane distance, else the PMI nominal (some NIST PMI
+nominals are rounded away from the model): the part is perfect, so any reject is a wrong verdict and the size error
+is the measurement error.
 Table on stdout and as markdown in bench/out/nist.md (raw figures, per-characteristic verdicts, in nist.json).
 
     nice -n 5 .venv/bin/python bench/nist.py [--size 3e6] [--parts ctc_01,ftc_06] [--timeout 1800] [--regenerate]
@@ -101,9 +103,41 @@ def inspect_worker(argv: list) -> int:
     Path(out).write_text(json.dumps(result, indent=1, default=float))
     t_write = time.perf_counter() - t2
     Path(info_path).write_text(json.dumps({"import_s": t_import, "inspect_files_s": t_inspect_files,
-                                           "write_s": t_write, "file_to_results_s": t_inspect_files + t_write},
-                                          indent=1))
+                                           "write_s": t_write, "file_to_results_s": t_inspect_files + t_write,
+                                           "cad_sizes": cad_sizes(cad, result)}, indent=1))
     return 0
+
+
+def cad_sizes(cad, result: dict) -> dict:
+    """``{"ID|FaceA,FaceB": value}``: the CAD model's own size of every measured size instance (after the timed part).
+    Some NIST PMI nominals are rounded away from the model (FTC-06 D10: PMI 14.224, model 14.2875 = .5625 in), so the
+    measurement error is taken against the model: a diameter / radius of cylinders of one radius, a distance between
+    two parallel planes; other instances are left out (their error is taken against the PMI nominal)."""
+    from freecad_voxinspect.workbench.app.shapes import load_nominal
+
+    nominal = load_nominal(cad)
+    out = {}
+    for e in result["characteristics"]:
+        if e["characteristic"] not in SIZES:
+            continue
+        for inst in e.get("instances") or [e]:
+            faces = [nominal.face(f) for f in inst.get("features") or ()]
+            if not faces or inst.get("value") is None:
+                continue
+            value = None
+            if all(f.kind == "cylinder" for f in faces):
+                radii = {round(float(f.params["radius"]), 9) for f in faces}
+                if len(radii) == 1:
+                    r = radii.pop()
+                    value = 2 * r if e["characteristic"] == "diameter" else r
+            elif e["characteristic"] == "distance" and len(faces) == 2 and all(f.kind == "plane" for f in faces):
+                n1, n2 = (np.asarray(f.params["normal"], float) for f in faces)
+                if abs(abs(n1 @ n2) - 1) < 1e-9:
+                    value = abs((np.asarray(faces[1].params["point"], float)
+                                 - np.asarray(faces[0].params["point"], float)) @ n1)
+            if value is not None:
+                out[f"{e['id']}|{','.join(inst['features'])}"] = float(value)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- driver
@@ -133,8 +167,10 @@ def cloud(cad: Path, target: int, regenerate: bool, timeout: float) -> dict:
     return dict(meta, ply=str(ply))
 
 
-def counts(res: dict, plan_info: dict) -> dict:
-    """Verdict counts, how many are right for a perfect part, and the worst size error (µm, with its id)."""
+def counts(res: dict, plan_info: dict, cad: dict | None = None) -> dict:
+    """Verdict counts, how many are right for a perfect part, and the worst size error (µm, with its id) against the
+    CAD model's own size where ``cad`` (:func:`cad_sizes`) has it, else against the PMI nominal."""
+    cad = cad or {}
     chars = res["characteristics"]
     c = {v: 0 for v in ("accept", "reject", "undecided", "not measured", "info")}
     for e in chars:
@@ -145,8 +181,11 @@ def counts(res: dict, plan_info: dict) -> dict:
         if e["characteristic"] not in SIZES:
             continue
         for inst in e.get("instances") or [e]:
-            if inst.get("value") is not None and abs(inst["value"] - e["nominal"]) * 1000 > worst:
-                worst, worst_id = abs(inst["value"] - e["nominal"]) * 1000, e["id"]
+            if inst.get("value") is None:
+                continue
+            true = cad.get(f"{e['id']}|{','.join(inst.get('features') or e.get('features') or ())}", e["nominal"])
+            if abs(inst["value"] - true) * 1000 > worst:
+                worst, worst_id = abs(inst["value"] - true) * 1000, e["id"]
     return {"characteristics": len(chars), "measured": len(chars) - c["not measured"], "not_measured": c["not measured"],
             "accept": c["accept"], "reject": c["reject"], "undecided": c["undecided"], "info": c["info"],
             "right": right, "max_size_error_um": worst, "max_size_error_id": worst_id,
@@ -176,7 +215,7 @@ def measure(cad: Path, meta: dict, timeout: float, started: str) -> dict:
     t = res.get("timings", {})
     rec.update(info, stages={k: t.get(k) for k in STAGES}, read_files_s=info["inspect_files_s"] - t.get("total", 0),
                results=str(out), alignment_rms=(res.get("alignment") or {}).get("rms"),
-               warnings=res.get("warnings", []), **counts(res, plan_info))
+               warnings=res.get("warnings", []), **counts(res, plan_info, info.get("cad_sizes")))
     rec["verdicts"] = {e["id"]: {"characteristic": e["characteristic"], "value": e["value"], "verdict": e["verdict"],
                                  "reason": e.get("reason", "")} for e in res["characteristics"]}
     return rec
@@ -231,7 +270,8 @@ def write_report(records: list, merge: bool = False) -> str:
           common.markdown_table(HEADERS, rows), "",
           "*measured*: verdict other than `not measured`. *right*: accept, or info for a basic / reference / "
           "limitless value — the part is perfect, so every reject is a wrong verdict. *max size err*: largest "
-          "|value − nominal| of a diameter, radius or distance over all instances (the characteristic in brackets). "
+          "|value − true| of a diameter, radius or distance over all instances (the characteristic in brackets), true "
+          "= the CAD model's cylinder radius or plane-to-plane distance where it has one, else the PMI nominal. "
           "*segment … inspect total*: `results.json` `timings`. *file → results.json*: `inspect_files` + writing the "
           "JSON, in-process. *process wall*: the whole `python` process (imports of FreeCAD/Open3D included); *CPU* "
           "its user + system time; *peak RSS* its `ru_maxrss`.", "",
@@ -239,6 +279,21 @@ def write_report(records: list, merge: bool = False) -> str:
     (common.OUT / "nist.md").write_text("\n".join(md) + "\n")
     (common.OUT / "nist.json").write_text(json.dumps(records, indent=1, default=float))
     return common.text_table(HEADERS, rows)
+
+
+def rescore() -> int:
+    """``--rescore``: the counts of every record of nist.json recomputed from its results.json (same run figures)."""
+    from freecad_voxinspect.plan.ap242 import read_ap242
+
+    records = json.loads((common.OUT / "nist.json").read_text())
+    for r in records:
+        if r.get("ok") and Path(r.get("results", "")).is_file():
+            cad = NIST / f"{r['part']}.stp"
+            res = json.loads(Path(r["results"]).read_text())
+            plan_info = {ch.id: ch.informational for ch in read_ap242(cad).characteristics}
+            r.update(counts(res, plan_info, cad_sizes(cad, res)))
+    print(write_report(records))
+    return 0
 
 
 def main(argv=None) -> int:
@@ -253,7 +308,12 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per generation / inspection")
     ap.add_argument("--regenerate", action="store_true", help="regenerate the cached clouds")
     ap.add_argument("--merge", action="store_true", help="keep the rows of the previous nist.json for other parts")
+    ap.add_argument("--rescore", action="store_true",
+                    help="recount the verdicts and size errors of the previous nist.json from its results.json files "
+                         "(no inspection)")
     args = ap.parse_args(argv)
+    if args.rescore:
+        return rescore()
     if not NIST.is_dir():
         raise SystemExit(f"{NIST} not found (../shared/data/nist-pmi beside the repository)")
     (target,) = common.parse_sizes(args.size)
