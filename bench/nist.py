@@ -5,7 +5,7 @@ Parts: every ``*_ap242-*.stp`` of ``../shared/data/nist-pmi/NIST_CTC_STEP_PMI/``
 semantic (files with graphical PMI only, such as ``ftc_08 …-tg``, are listed as skipped with the reader's message).
 Scans: a virtual scan of the PERFECT part (σ = 4 µm along the normal, 0.15 % outliers, random rigid pose, seed 7),
 the spacing found from a small calibration scan (N ∝ 1/spacing²) so that the cloud holds ~``--size`` points; cached
-in ``bench/out/clouds/nist_<part>_<size>.ply`` with a manifest (regenerated when the recipe changes). Each part is
+in ``bench/out/clouds/<file>_<size>.ply`` with a manifest (regenerated when the recipe changes). Each part is
 inspected in a fresh process exactly as ``voxinspect inspect --cad PART.stp --scan scan.ply`` (no ``--plan``: the
 file's own PMI) does — ``inspect_files`` + writing results.json — so wall time, CPU and peak RSS are that
 inspection's. Reported per part: the stage times of ``results["timings"]``, file → results.json (in-process), the
