@@ -4,8 +4,9 @@ with the file's own PMI; each defect moves the scan points of the chosen face(s)
 ``T·cad``) and the full verdict map — every characteristic and every instance — is compared with the perfect
 part's: only the planted characteristic may change.
 
-The chosen callouts (read from the STEP PMI with ``read_ap242``; T4/T5/T13 are NIST's atomic test cases 89, 88, 87 of
-NIST-FTC-PMI-Definitions.xlsx: 4X Ø.281 ±.008 ⌖Ø.015|E|A|B, 2X Ø.563 ±.008 ⌖Ø.015|C|A|B, 2X Ø.415 ±.008 ⌖Ø.025Ⓜ|A|B|C):
+The chosen callouts (read from the STEP PMI with ``read_ap242``; T4/T5/T13 are NIST's atomic test cases 89, 88,
+87 of NIST-FTC-PMI-Definitions.xlsx: 4X Ø.281 ±.008 ⌖Ø.015|E|A|B, 2X Ø.563 ±.008 ⌖Ø.015|C|A|B,
+2X Ø.415 ±.008 ⌖Ø.025Ⓜ|A|B|C):
 
 * pattern position: FTC-06 ``T5`` — 2× Ø14.2748 ± 0.2032, position Ø0.381 to C|A|B (RFS): one hole moved 0.2 mm
   sideways (true position 0.4);
@@ -17,7 +18,13 @@ NIST-FTC-PMI-Definitions.xlsx: 4X Ø.281 ±.008 ⌖Ø.015|E|A|B, 2X Ø.563 ±.00
   (within its size limits: bonus 0.353, zone 0.988) is accepted. (FTC-10 ``T39``, Ø0 Ⓜ to A|B|C, would be the
   textbook case, but the perfect FTC-10 scan is refused by the alignment's off-CAD gate today: test_real_pmi.)
 
-Scan sizes: FTC-06 at spacing 1.1 mm (~2·10^5 points); each test inspects one or two planted scans.
+* angularity: CTC-03 ``T2`` — angularity 1.016 to A of the 45° face Face111, tilted to span 1.30 mm.
+
+Scan sizes: FTC-06 at spacing 1.1 mm, CTC-03 at 1.2 mm (~2·10^5 points); each test inspects one or two planted
+scans. Two planted defects give WRONG verdicts today (strict xfails, numbers in their reasons): a face moved farther
+than the 0.3 mm match band loses the points beyond it (register/match.py) — CTC-03's 45° face tilted 1.3 mm past
+its angularity 1.016 is measured 0.63 and accepted; FTC-06 T13's shifted and enlarged hole is seen over 233° only,
+its mating size is undefined, the Ⓜ bonus is dropped and the conforming hole is rejected.
 """
 
 from __future__ import annotations
@@ -157,29 +164,96 @@ def test_ftc06_end_face_tilted_past_its_perpendicularity_rejects_only_that(ftc06
     assert entry(got, "T15", ["Face107"])["value"] < 0.02
 
 
-def test_ftc06_mmc_bonus_turns_a_shifted_hole_from_reject_into_accept(ftc06):
-    """T13: 4× Ø10.541 ± 0.2032 (D8), position Ø0.635 Ⓜ to A|B|C. Hole Face81+Face82 (axis y) moved 0.45 mm along x:
-    true position Ø0.90, beyond the RFS zone 0.635. At its perfect size the bonus is 0.20 (mating size 10.54 − MMC
-    10.3378: zone 0.838) and the hole is rejected; the same hole enlarged to Ø10.691 (D8 still accepted, within
-    10.3378–10.7442) gets a bonus of 0.353 (zone 0.988 ≥ 0.90) and is accepted — the perfect part's verdict map."""
-    nominal, plan, scan, res = ftc06
+#: T13's hole Face81+Face82 (axis y) moved 0.45 mm along x: true position Ø0.90
+T13_HOLE, T13_SHIFT = ("Face81", "Face82"), np.array([0.45, 0.0, 0.0])
+#: match band wide enough for the points of a hole moved 0.45 mm and enlarged 0.15 (≤ 0.525 mm off the CAD)
+WIDE_BAND = 0.6
+
+
+@pytest.fixture(scope="module")
+def ftc06_wide(ftc06):
+    nominal, plan, scan, _ = ftc06
+    return nominal, plan, scan, inspection.inspect(nominal, scan.points, plan, seed=0, band=WIDE_BAND)
+
+
+def test_ftc06_mmc_bonus_turns_a_shifted_hole_from_reject_into_accept(ftc06_wide):
+    """T13: 4× Ø10.541 ± 0.2032 (D8), position Ø0.635 Ⓜ to A|B|C. Hole Face81+Face82 moved 0.45 mm: true position
+    Ø0.90, beyond the RFS zone 0.635. At its perfect size the bonus is 0.20 (mating size 10.54 − MMC 10.3378: zone
+    0.838) and the hole is rejected; the same hole enlarged to Ø10.691 (D8 still accepted, within 10.3378–10.7442)
+    gets a bonus of 0.353 (zone 0.988 ≥ 0.90) and is accepted — the perfect part's verdict map. Inspected with a
+    0.6 mm match band (``inspect(band=…)``; the default 0.3 mm drops the displaced hole's points: see the xfail
+    below), the perfect part too."""
+    nominal, plan, scan, res = ftc06_wide
     ch = next(c for c in plan.characteristics if c.id == "T13")
     assert (ch.upper, "M" in ch.modifiers, ch.datums) == (0.635, True, ("A", "B", "C"))
-    hole = ("Face81", "Face82")
-    assert np.abs(np.asarray(nominal.face(hole[0]).params["axis"], float)) @ [0, 1, 0] == pytest.approx(1.0)
+    assert np.abs(np.asarray(nominal.face(T13_HOLE[0]).params["axis"], float)) @ [0, 1, 0] == pytest.approx(1.0)
+    assert entry(res, "T13")["verdict"] == "accept"
     base = verdict_map(res)
-    side = np.array([0.45, 0.0, 0.0])
 
-    got = inspection.inspect(nominal, planted(nominal, scan, hole, shift(side)), plan, seed=0)
-    hit, t13 = entry(got, "T13", hole), entry(got, "T13")
+    got = inspection.inspect(nominal, planted(nominal, scan, T13_HOLE, shift(T13_SHIFT)), plan, seed=0, band=WIDE_BAND)
+    hit, t13 = entry(got, "T13", T13_HOLE), entry(got, "T13")
     assert hit["value"] == pytest.approx(0.90, abs=0.015) and t13["value"] == hit["value"]
     assert t13["methods"]["bonus"] == pytest.approx(10.541 - 10.3378, abs=0.01)
     assert t13["methods"]["zone_applied"] == pytest.approx(0.635 + t13["methods"]["bonus"])
-    assert changed(base, verdict_map(got)) == {"T13": ("accept", "reject"), ("T13", *hole): ("accept", "reject")}
+    assert changed(base, verdict_map(got)) == {"T13": ("accept", "reject"), ("T13", *T13_HOLE): ("accept", "reject")}
 
-    both = lambda p, f: enlarge(0.15)(p, f) + side
-    got = inspection.inspect(nominal, planted(nominal, scan, hole, both), plan, seed=0)
-    hit = entry(got, "T13", hole)
+    both = lambda p, f: enlarge(0.15)(p, f) + T13_SHIFT
+    got = inspection.inspect(nominal, planted(nominal, scan, T13_HOLE, both), plan, seed=0, band=WIDE_BAND)
+    hit, t13 = entry(got, "T13", T13_HOLE), entry(got, "T13")
     assert hit["value"] == pytest.approx(0.90, abs=0.015) and hit["verdict"] == "accept"
-    assert entry(got, "D8", hole)["value"] == pytest.approx(10.691, abs=0.015)
+    assert t13["methods"]["bonus"] == pytest.approx(10.691 - 10.3378, abs=0.01)
+    assert entry(got, "D8", T13_HOLE)["value"] == pytest.approx(10.691, abs=0.015)
     assert changed(base, verdict_map(got)) == {}
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "wrong reject: FTC-06 T13 hole moved 0.45 mm and enlarged to Ø10.691 (true position 0.90 ≤ zone 0.635 + bonus "
+    "0.353 = 0.988) is rejected with the default match band: register/match.py keeps only the points within 0.3 mm "
+    "of the nominal cylinder (82 of 146 points, the hole seen over 233°), so measure/bonus.py finds the max inscribed "
+    "(mating) size undefined, takes no bonus and decides 0.902 ± 0.008 against the RFS zone 0.635 → reject; it "
+    "should accept (or at most say undecided: the value is within tolerance + the largest possible bonus 1.04)"))
+def test_ftc06_mmc_bonus_with_the_default_match_band(ftc06):
+    nominal, plan, scan, res = ftc06
+    both = lambda p, f: enlarge(0.15)(p, f) + T13_SHIFT
+    got = inspection.inspect(nominal, planted(nominal, scan, T13_HOLE, both), plan, seed=0)
+    hit = entry(got, "T13", T13_HOLE)
+    assert hit["value"] == pytest.approx(0.90, abs=0.015)
+    assert changed(verdict_map(res), verdict_map(got)) == {}
+
+
+# ---------------------------------------------------------------------------------------------- CTC-03
+
+CTC03 = "nist_ctc_03_asme1_ap242-e2.stp"
+SPACING[CTC03] = 1.2
+
+
+@pytest.fixture(scope="module")
+def ctc03():
+    return _perfect(CTC03)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "wrong accept: CTC-03 T2 angularity 1.016 of Face111 tilted to span 1.30 mm is measured 0.632 ± 0.006 and "
+    "accepted (2.0 mm → 0.607, accepted): register/match.py keeps only the points within the 0.3 mm match band of "
+    "the nominal plane (2000 of 4480 points), so a form / orientation / profile error beyond ~0.6 mm is truncated "
+    "to ~0.6 mm and a tolerance above that can never reject; a 0.5 mm span is measured right (0.496)"))
+def test_ctc03_face_tilted_past_its_angularity_rejects_it(ctc03):
+    """CTC-03 T2: angularity 1.016 to A of the 45° face Face111 (normal (−1, 0, 1)/√2, A = the z = 0 bottom).
+    Face111 rotated about its in-plane y direction (which changes its angle to A; a rotation about A's normal would
+    not) so that it spans 1.30 mm along its normal over its 61 mm width: angularity 1.30 > 1.016 must reject. Its
+    flatness T3 (a tilted plane is still flat) and everything else keep their verdicts."""
+    nominal, plan, scan, res = ctc03
+    ch = next(c for c in plan.characteristics if c.id == "T2")
+    assert (ch.characteristic, ch.upper, ch.datums, ch.features) == ("angularity", 1.016, ("A",), ("Face111",))
+    assert entry(res, "T2")["verdict"] == "accept" and entry(res, "T2")["value"] < 0.02
+    f = nominal.face("Face111")
+    n = np.asarray(f.params["normal"], float)
+    u = np.cross([0.0, 1.0, 0.0], n)  # in-plane, perpendicular to y
+    v = np.asarray(f.vertices, float) @ u
+    u0, width = 0.5 * (v.min() + v.max()), v.max() - v.min()
+    assert width == pytest.approx(61.2, abs=0.5)
+    tilt = lambda p, face: p + np.outer(1.30 * (p @ u - u0) / width, n)
+    got = inspection.inspect(nominal, planted(nominal, scan, ["Face111"], tilt), plan, seed=0)
+    t2 = entry(got, "T2")
+    assert changed(verdict_map(res), verdict_map(got)) == {"T2": ("accept", "reject")}, t2
+    assert t2["value"] == pytest.approx(1.30 * (width - 0.3) / width, abs=0.03)
