@@ -21,10 +21,11 @@ The chosen callouts (read from the STEP PMI with ``read_ap242``; T4/T5/T13 are N
 * angularity: CTC-03 ``T2`` — angularity 1.016 to A of the 45° face Face111, tilted to span 1.30 mm.
 
 Scan sizes: FTC-06 at spacing 1.1 mm, CTC-03 at 1.2 mm (~2·10^5 points); each test inspects one or two planted
-scans. Two planted defects give WRONG verdicts today (strict xfails, numbers in their reasons): a face moved farther
-than the 0.3 mm match band loses the points beyond it (register/match.py) — CTC-03's 45° face tilted 1.3 mm past
-its angularity 1.016 is measured 0.63 and accepted; FTC-06 T13's shifted and enlarged hole is seen over 233° only,
-its mating size is undefined, the Ⓜ bonus is dropped and the conforming hole is rejected.
+scans. Two planted defects gave WRONG verdicts before the match band grew for faces it cut off
+(``inspection.widen_clipped``; regression tests below): a face moved farther than the 0.3 mm match band lost the
+points beyond it — CTC-03's 45° face tilted 1.3 mm past its angularity 1.016 was measured 0.63 and accepted;
+FTC-06 T13's shifted and enlarged hole was seen over 233° only, its mating size undefined, the Ⓜ bonus dropped
+and the conforming hole rejected.
 """
 
 from __future__ import annotations
@@ -181,8 +182,8 @@ def test_ftc06_mmc_bonus_turns_a_shifted_hole_from_reject_into_accept(ftc06_wide
     Ø0.90, beyond the RFS zone 0.635. At its perfect size the bonus is 0.20 (mating size 10.54 − MMC 10.3378: zone
     0.838) and the hole is rejected; the same hole enlarged to Ø10.691 (D8 still accepted, within 10.3378–10.7442)
     gets a bonus of 0.353 (zone 0.988 ≥ 0.90) and is accepted — the perfect part's verdict map. Inspected with a
-    0.6 mm match band (``inspect(band=…)``; the default 0.3 mm drops the displaced hole's points: see the xfail
-    below), the perfect part too."""
+    0.6 mm match band (``inspect(band=…)``), the perfect part too; the default band, widened where it cuts a face
+    off, is the test below."""
     nominal, plan, scan, res = ftc06_wide
     ch = next(c for c in plan.characteristics if c.id == "T13")
     assert (ch.upper, "M" in ch.modifiers, ch.datums) == (0.635, True, ("A", "B", "C"))
@@ -206,12 +207,6 @@ def test_ftc06_mmc_bonus_turns_a_shifted_hole_from_reject_into_accept(ftc06_wide
     assert changed(base, verdict_map(got)) == {}
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "wrong reject: FTC-06 T13 hole moved 0.45 mm and enlarged to Ø10.691 (true position 0.90 ≤ zone 0.635 + bonus "
-    "0.353 = 0.988) is rejected with the default match band: register/match.py keeps only the points within 0.3 mm "
-    "of the nominal cylinder (82 of 146 points, the hole seen over 233°), so measure/bonus.py finds the max inscribed "
-    "(mating) size undefined, takes no bonus and decides 0.902 ± 0.008 against the RFS zone 0.635 → reject; it "
-    "should accept (or at most say undecided: the value is within tolerance + the largest possible bonus 1.04)"))
 def test_ftc06_mmc_bonus_with_the_default_match_band(ftc06):
     nominal, plan, scan, res = ftc06
     both = lambda p, f: enlarge(0.15)(p, f) + T13_SHIFT
@@ -232,11 +227,6 @@ def ctc03():
     return _perfect(CTC03)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "wrong accept: CTC-03 T2 angularity 1.016 of Face111 tilted to span 1.30 mm is measured 0.632 ± 0.006 and "
-    "accepted (2.0 mm → 0.607, accepted): register/match.py keeps only the points within the 0.3 mm match band of "
-    "the nominal plane (2000 of 4480 points), so a form / orientation / profile error beyond ~0.6 mm is truncated "
-    "to ~0.6 mm and a tolerance above that can never reject; a 0.5 mm span is measured right (0.496)"))
 def test_ctc03_face_tilted_past_its_angularity_rejects_it(ctc03):
     """CTC-03 T2: angularity 1.016 to A of the 45° face Face111 (normal (−1, 0, 1)/√2, A = the z = 0 bottom).
     Face111 rotated about its in-plane y direction (which changes its angle to A; a rotation about A's normal would

@@ -43,6 +43,34 @@ MAX_OFF_CAD = 0.03  # more than this share of the (outlier-screened) scan off th
 #                    180° turn of a near-symmetric part (the lever turned leaves its pins off: 3.7–5 %)
 
 
+MAX_BAND = 2.4  # mm: the widest match band a face that deviates beyond the default band is matched with
+
+
+def widen_clipped(matches: dict, toleranced, warnings: list, rematch, band: float) -> dict:
+    """Faces the match band cut off (``FaceMatch.clipped``: a tilted, shifted or bent face whose points lie
+    beyond the band) matched again with the band doubled, up to :data:`MAX_BAND`; one still cut off is not
+    measured (its kept points would understate its error: a wrong accept, or a Ⓜ bonus without a mating size)."""
+    clipped = sorted(k for k, m in matches.items() if k in toleranced and not m.reason and m.clipped())
+    if not clipped:
+        return matches
+    matches = dict(matches)
+    b = band
+    while clipped and b < MAX_BAND:
+        b = min(2 * b, MAX_BAND)
+        wider = rematch(b)
+        for k in clipped:
+            matches[k] = wider[k]
+        warnings.append(f"{', '.join(clipped)} deviate(s) beyond the ±{b / 2:.2g} mm match band: matched with "
+                        f"±{b:.2g} mm")
+        clipped = [k for k in clipped if not wider[k].reason and wider[k].clipped()]
+    for k in clipped:
+        m = matches[k]
+        matches[k] = type(m)(k, np.zeros(0, dtype=np.int64), m.clusters,
+                             f"{k} deviates from the CAD by more than the widest match band (±{b:.2g} mm): not "
+                             "measured", m.beyond)
+    return matches
+
+
 def pose_failure(alignment) -> str:
     """'' when the pose can be measured from, else why not (the gates of the alignment quality)."""
     q = alignment.quality
@@ -519,6 +547,9 @@ def inspect(nominal: Nominal, points: np.ndarray, plan, *, seed: int = 0, instru
         matches, cluster_face = match_faces(cad_points, nominal, samples, seg.clusters, band=band_used,
                                             edge_margin=edge_margin, order=seg.grid.order,
                                             scan_spacing=screening.spacing or None)
+        matches = widen_clipped(matches, toleranced, warnings, lambda b: match_faces(
+            cad_points, nominal, samples, seg.clusters, band=b, edge_margin=edge_margin, order=seg.grid.order,
+            scan_spacing=screening.spacing or None)[0], band_used)
         for cj, name in zip(clusters_json, cluster_face):
             cj["face"] = name
         t = lap("match", t)

@@ -33,6 +33,12 @@ class FaceMatch:
     points: np.ndarray
     clusters: tuple
     reason: str = ""
+    beyond: int = 0  # points nearest this face but farther than the band from it: the band cut the face off
+
+    def clipped(self) -> bool:
+        """The face deviates beyond the band: more than 2 % of its points (≥ 20) were left outside it, so what
+        the band kept understates its form, orientation and location errors."""
+        return self.beyond >= max(20, 0.02 * len(self.points))
 
 
 def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
@@ -180,6 +186,7 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
             continue
         d = surface_distance(face, points[cand])
         near = np.abs(d) <= band if d is not None else dist[cand] <= band
+        beyond = int(np.count_nonzero(~near))
         cand = cand[near]
         if edge_margin > 0:
             cand = cand[edge_dist[cand] >= edge_margin]
@@ -205,7 +212,7 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
         if len(cand) < min_points:
             reason = (f"only {len(cand)} scan points on {face.name} away from its edges "
                       f"(occluded, not scanned, or the scan is not of this part)")
-        matches[face.name] = FaceMatch(face.name, np.sort(cand), (), reason)
+        matches[face.name] = FaceMatch(face.name, np.sort(cand), (), reason, beyond)
     cluster_face = []
     for c in clusters:
         faces, counts = np.unique(face_of[c.points], return_counts=True)
@@ -221,5 +228,6 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
     for c, name in zip(clusters, cluster_face):
         if name:
             per_face.setdefault(name, []).append(c.id)
-    matches = {k: FaceMatch(m.name, m.points, tuple(per_face.get(k, ())), m.reason) for k, m in matches.items()}
+    matches = {k: FaceMatch(m.name, m.points, tuple(per_face.get(k, ())), m.reason, m.beyond)
+               for k, m in matches.items()}
     return matches, cluster_face
