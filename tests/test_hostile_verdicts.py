@@ -90,7 +90,8 @@ def test_clean_scan_is_left_untouched_and_reports_alignment_quality(lever, part_
     a = result["alignment"]
     for key in ("matrix", "rms", "fitness", "score", "runner_up", "ambiguous", "candidates", "notes"):
         assert key in a  # the existing fields stay
-    assert a["method"] == "bestfit"
+    assert a["pose"] == "bestfit"  # how the pose was found; ``method``: the frame of the datum-referenced
+    assert a["method"] == "datums"  # characteristics (--align, default datums: test_align_mode.py)
     assert a["smooth_residual_mm"] < 0.01 and a["off_cad"] < 0.02 and a["smooth_fitness"] > 0.97
     assert all(c["verdict"] == "accept" for c in result["characteristics"])
 
