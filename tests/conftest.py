@@ -45,6 +45,15 @@ NIST = TEST_DATA / "nist-pmi"          # NIST MBE PMI AP242 files (public domain
 QIF_SAMPLES = TEST_DATA / "qif-community"  # QIF 3.0 sample documents (Boost licence)
 NOMINALS = TEST_DATA / "nominals"    # builtin parts' nominals as .npz (tools/make_nominal_fixtures.py)
 FIXTURE_DEFLECTION = 0.02             # the deflection the .npz nominals were converted with
+FIXTURE_FREECAD = ("0", "20")         # made with Debian 12's FreeCAD 0.20: 1.x (OCCT 7.8) numbers the faces of
+#                                       some parts differently and tessellates a little differently
+
+
+def fixtures_match_this_freecad() -> bool:
+    """True unless a FreeCAD other than the fixtures' one is loaded in this process (then the nominals are
+    converted from the solids, so their face names are those of the shapes that version builds)."""
+    fc = sys.modules.get("FreeCAD")
+    return fc is None or tuple(fc.Version()[:2]) == FIXTURE_FREECAD
 #: ``../shared/data`` beside the repository: large or GPL data that the repository does not hold
 SHARED = REPO.parent / "shared" / "data"
 
@@ -169,10 +178,11 @@ def part_nominal():
     cache: dict = {}
 
     def get(name: str, deflection: float = FIXTURE_DEFLECTION):
-        key = (name, deflection)
+        fixture = fixtures_match_this_freecad()
+        key = (name, deflection, fixture)
         if key not in cache:
             npz = NOMINALS / f"{name}.npz"
-            if deflection == FIXTURE_DEFLECTION and npz.is_file():
+            if deflection == FIXTURE_DEFLECTION and npz.is_file() and fixture:
                 cache[key] = load_nominal(npz)
             else:
                 # another deflection: converted from the FreeCAD solid (not the part_shape fixture, so that a test

@@ -56,8 +56,16 @@ def test_every_builtin_part_has_a_fixture():
 
 @pytest.mark.freecad
 def test_committed_fixtures_are_what_freecad_gives_now():
+    from freecad_voxinspect.workbench.app import import_freecad
     from freecad_voxinspect.workbench.app.parts import PARTS, build_part
     from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+
+    from conftest import FIXTURE_FREECAD
+
+    version = tuple(import_freecad().Version()[:2])
+    if version != FIXTURE_FREECAD:
+        pytest.skip(f"the fixtures are FreeCAD {'.'.join(FIXTURE_FREECAD)}'s; this is {'.'.join(version)} "
+                    "(its parts' nominals are converted from the solids instead)")
 
     for name in PARTS:
         fresh = nominal_from_shape(build_part(name)[0], name=name, deflection=fixtures_tool.DEFLECTION)
