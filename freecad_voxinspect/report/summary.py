@@ -29,7 +29,6 @@ from typing import Iterable, Sequence
 from freecad_voxinspect.common.vocabulary import GEOMETRIC as _PLAN_GEOMETRIC
 from freecad_voxinspect.common.vocabulary import SEVERITY as _VERDICT_RANK  # info ranks below accept
 from freecad_voxinspect.common.vocabulary import VERDICTS  # accept reject undecided "not measured" info
-from freecad_voxinspect.results import absolute_limits as _absolute_limits
 from freecad_voxinspect.results import entry_limits, limits_text
 
 GEOMETRIC = frozenset(_PLAN_GEOMETRIC)
@@ -231,14 +230,6 @@ def band_position(value: float | None, lower: float | None, upper: float | None,
     if lower is not None and lower != 0:
         return 1.0 - (value - lower) / abs(lower)
     return None
-
-
-def absolute_limits(kind: str, nominal: float | None, lower: float | None, upper: float | None,
-                    informational: bool = False) -> tuple:
-    """(lower_limit, upper_limit) in absolute terms, None for an open side; a geometric zone is (0, upper); a
-    basic / reference dimension (``informational``) has none (the rule:
-    :func:`freecad_voxinspect.results.absolute_limits`)."""
-    return _absolute_limits(kind, nominal, lower, upper, informational=informational)
 
 
 def _num(x) -> float | None:
