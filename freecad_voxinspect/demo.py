@@ -82,23 +82,29 @@ def main():
     try:
         Gui.activateWorkbench("VoxInspectWorkbench")
         doc = App.openDocument(JOB["fcstd"])
+        from PySide import QtGui
+        from pivy import coin
         from freecad_voxinspect.workbench.app import api, document
-        from freecad_voxinspect.workbench.app import preferences
-        from freecad_voxinspect.workbench.gui import viewproviders
-        colors = preferences.verdict_colors()
-        for g in document.result_groups(doc):
-            document.apply_face_colors(g)
-            for r in document.results_of(g):  # annotations of a headless-written document get their colours
-                if r.Annotation is not None and r.Annotation.ViewObject is not None:
-                    viewproviders.style_annotation(r.Annotation.ViewObject, colors[r.Verdict])
-        for obj in doc.Objects:  # the faces' verdict colours are the picture: hide the (deviation) point clouds
+        from freecad_voxinspect.workbench.gui import results_view
+        for obj in doc.Objects:  # the raw scan (in its scanner pose) and the clusters are not the picture
             if obj.TypeId.startswith("Points::") and obj.ViewObject is not None:
                 obj.ViewObject.Visibility = False
-            elif obj.TypeId == "Part::Feature" and obj.ViewObject is not None:
-                obj.ViewObject.Visibility = True
+        from freecad_voxinspect.workbench.gui import callouts
+        groups = list(document.result_groups(doc))
+        for g in groups:  # what a user sees after a run: the results mode plus the callouts
+            document.apply_face_colors(g)
+            results_view.results_mode(g)
+        QtGui.QApplication.processEvents()
         view = Gui.ActiveDocument.ActiveView
         view.viewIsometric(); Gui.SendMsgToActiveView("ViewFit")
-        view.saveImage(JOB["png"], 1280, 900, "White")
+        QtGui.QApplication.processEvents()
+        for g in groups:
+            results_view.show_layers(g, labels=True)
+            callouts.show(g)  # zoom out so that the two columns of boxes are free, then lay them out
+        QtGui.QApplication.processEvents()
+        coin.SoDB.getSensorManager().processDelayQueue(True)  # the callouts' camera sensors fire
+        w, h = view.getSize()
+        view.saveImage(JOB["png"], w, h, "White")
         api.export_drawing(doc, JOB["pdf"], JOB["svg"])
         out["ok"] = True
     except Exception:
