@@ -173,7 +173,10 @@ def _read_ply(path: Path) -> np.ndarray:
             f"PLY header declares {count} vertices but the file holds {len(extra)} bytes more than its elements "
             f"need (about {len(extra) // dtype.itemsize} more vertices: lying header)", path)
     data = np.frombuffer(body, dtype=dtype, count=count, offset=skip)
-    return np.column_stack([data["x"], data["y"], data["z"]]).astype(np.float64)
+    out = np.empty((count, 3), dtype=np.float64)  # one converting copy per column (no stacked temporary)
+    for i, name in enumerate("xyz"):
+        out[:, i] = data[name]
+    return out
 
 
 def _ply_element_bytes(body: bytes, offset: int, element: list, order: str) -> int | None:

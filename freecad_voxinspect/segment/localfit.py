@@ -72,9 +72,10 @@ def local_fits(points: np.ndarray, grid: VoxelGrid, min_points: int = 6,
     corner = grid.origin + grid.coords() * grid.size  # (V, 3)
     if sorted_points is None:
         sorted_points = np.take(points, grid.order, axis=0)
-    vox = np.repeat(np.arange(len(count)), np.diff(offsets))
-    q = (sorted_points - corner[vox]).T.copy()  # (3, N): contiguous coordinate rows for the products
-    del vox
+    counts = np.diff(offsets)
+    q = np.empty((3, len(sorted_points)))  # (3, N): contiguous coordinate rows for the products
+    for a in range(3):  # per coordinate: no (N, 3) temporaries
+        np.subtract(sorted_points[:, a], np.repeat(corner[:, a], counts), out=q[a])
     mean_local = np.column_stack([np.add.reduceat(q[a], starts) for a in range(3)]) / count[:, None]
     cov = np.empty((len(count), 3, 3))
     for a in range(3):

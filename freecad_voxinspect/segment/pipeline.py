@@ -482,8 +482,6 @@ def _merge_new_planes(points, clusters: list, labels: np.ndarray, first_new: int
     coplanar plane cluster it touches (a
     narrow side face found in pieces): normals within ``l2``, ≥ 90 % of its points within 3·max(rms, σ) of the
     other's plane, and its points within 5 point spacings of the other's."""
-    from scipy.spatial import cKDTree
-
     from freecad_voxinspect.primitives.plane import fit_plane
 
     planes = [c for c in clusters if c.type == "plane"]
@@ -493,6 +491,8 @@ def _merge_new_planes(points, clusters: list, labels: np.ndarray, first_new: int
         return clusters, labels
     root = list(range(len(clusters)))
     members = {c.id: c.points for c in clusters}
+    trees = {}  # per cluster: its tree, spacing and box, kept while its members are unchanged …
+    on_own = {}  # … and its points on its own plane (all of them if fewer than half are)
     for c in sorted(new, key=lambda c: -len(c.points)):
         for o in sorted(planes, key=lambda o: -len(o.points)):
             a, b = root[o.id], root[c.id]
@@ -506,15 +506,14 @@ def _merge_new_planes(points, clusters: list, labels: np.ndarray, first_new: int
             tol = 3.0 * max(big.rms, sigma)
             # judged on the piece's points that lie on its own plane: a piece holding a strip of the fillet next
             # to it (off both planes) is still coplanar
-            pb = points[members[b]]
-            own = np.abs(pb @ piece.normal - piece.offset) <= 3.0 * max(piece.rms, sigma)
-            if np.mean(np.abs(pb[own if own.sum() >= 0.5 * len(pb) else slice(None)] @ big.normal - big.offset)
-                       <= tol) < 0.9:
+            got = on_own.get(b)
+            if got is None or got[0] is not members[b]:
+                pb = points[members[b]]
+                own = np.abs(pb @ piece.normal - piece.offset) <= 3.0 * max(piece.rms, sigma)
+                got = on_own[b] = (members[b], pb[own] if own.sum() >= 0.5 * len(pb) else pb)
+            if np.mean(np.abs(got[1] @ big.normal - big.offset) <= tol) < 0.9:
                 continue
-            other = points[members[a]]
-            spacing = float(np.median(cKDTree(other[:: max(1, len(other) // 2000)]).query(
-                other[:: max(1, len(other) // 2000)], k=2)[0][:, 1])) * max(1, len(other) // 2000) ** 0.5
-            if cKDTree(other).query(points[members[b]], k=1)[0].min() > 5.0 * spacing:
+            if not _touches(points, members, a, b, trees):
                 continue
             members[a] = np.sort(np.concatenate([members[a], members[b]]))
             members[b] = np.zeros(0, dtype=np.int64)
@@ -534,6 +533,32 @@ def _merge_new_planes(points, clusters: list, labels: np.ndarray, first_new: int
     for i in range(len(clusters)):
         relabel[i] = relabel[root[i]]
     return out, relabel[labels]
+
+
+def _touches(points, members: dict, a: int, b: int, trees: dict) -> bool:
+    """True if some point of ``members[b]`` lies within 5 point spacings of the points of ``members[a]`` (the
+    spacing: median nearest-neighbour distance of a ≤ 2000-point stride sample of a's points, scaled by √stride).
+    a's tree, spacing and bounding box are cached in ``trees`` while ``members[a]`` is the same array; pieces whose
+    bounding box is farther than that from a's are out without a query, and the query stops at the gap."""
+    from scipy.spatial import cKDTree
+
+    m = members[a]
+    got = trees.get(a)
+    if got is None or got[0] is not m:
+        other = points[m]
+        step = max(1, len(other) // 2000)
+        sub = other[::step]
+        spacing = float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) * step ** 0.5
+        got = (m, cKDTree(other), 5.0 * spacing, other.min(axis=0), other.max(axis=0))
+        trees[a] = got
+    _, tree, gap, lo, hi = got
+    pb = points[members[b]]
+    apart = np.maximum(np.maximum(lo - pb.max(axis=0), pb.min(axis=0) - hi), 0.0)
+    if float(np.sqrt(apart @ apart)) > gap * (1.0 + 1e-9):  # no point of b can come that close
+        return False
+    # the bound (exclusive, compared on squares) a little beyond the gap keeps "≤ gap" exact
+    d = tree.query(pb, k=1, distance_upper_bound=gap * (1.0 + 1e-9))[0]
+    return bool(d.min() <= gap)
 
 
 def _remainder_cluster(cid: int, r) -> Cluster:

@@ -221,12 +221,21 @@ def voxelize(points: np.ndarray, voxels: str | tuple | None = "auto", gamma: np.
     if np.any(gamma):
         size = (extent + gamma) / k  # the structure is enlarged by γ so it still covers the cloud
     origin = lo - gamma
-    ijk = ((points - origin) * (1.0 / size)).astype(np.int64)  # ≥ 0 when γ ≥ 0, so truncation is the floor
-    if np.any(gamma < 0):
-        np.maximum(ijk, 0, out=ijk)
-    np.minimum(ijk, np.array(shape) - 1, out=ijk)  # the points on the far faces of the box
+    inv = 1.0 / size
+    clamp_low = bool(np.any(gamma < 0))
+    cols = []
+    for a in range(3):  # per coordinate: no (N, 3) temporaries
+        c = ((points[:, a] - origin[a]) * inv[a]).astype(np.int64)  # ≥ 0 when γ ≥ 0: truncation is the floor
+        if clamp_low:
+            np.maximum(c, 0, out=c)
+        np.minimum(c, shape[a] - 1, out=c)  # the points on the far faces of the box
+        cols.append(c)
     kx, ky, kz = shape
-    key = (ijk[:, 0] * ky + ijk[:, 1]) * kz + ijk[:, 2]
+    key = cols[0] * ky
+    key += cols[1]
+    key *= kz
+    key += cols[2]
+    del cols
     order = stable_order(key)
     sorted_keys = key[order]
     starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
