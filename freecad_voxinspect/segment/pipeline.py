@@ -37,7 +37,7 @@ from freecad_voxinspect.common.arrays import orthonormal_frame as orthonormal_ba
 from freecad_voxinspect.primitives.cylinder import axis_distances
 from freecad_voxinspect.segment.localfit import local_fits
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
-from freecad_voxinspect.segment.remainder import detect_remainder
+from freecad_voxinspect.segment.remainder import absorb_into_cones, detect_remainder
 from freecad_voxinspect.segment.refine import Surface, assign_points, grow_smooth, merge_surfaces, refit, voxel_label_counts
 from freecad_voxinspect.segment.threshold import Threshold, iterative_threshold
 from freecad_voxinspect.segment.voxel import VoxelGrid, parse_voxels, stable_order, voxelize
@@ -278,6 +278,7 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         t = lap("remainder", t)
         # what the remainder could not place whole: a cylinder found in pieces, fillets between planes
         clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points)
+        clusters, labels = absorb_into_cones(points, clusters, labels, sigma, min_points)
         t = lap("absorb_curved", t)
         clusters, labels = _add_fillets(points, clusters, labels, sigma, min_points)
         t = lap("fillets", t)

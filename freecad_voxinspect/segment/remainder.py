@@ -19,6 +19,7 @@ import numpy as np
 
 from freecad_voxinspect.common.arrays import mad_scale
 from freecad_voxinspect.primitives import PrimitiveFit, fit_primitive
+from freecad_voxinspect.primitives.cone import residuals as cone_residuals
 
 NORMAL_ANGLE = 15.0     # degrees between neighbouring normals of one smooth region
 NEIGHBOURS = 10
@@ -140,3 +141,123 @@ def detect_remainder(points: np.ndarray, rest: np.ndarray, sigma: float, min_poi
         if len(left) >= min_points:
             out.append(RemainderCluster("freeform", rest[left], None, float("nan")))
     return out
+
+
+ABSORB_SHARE = 0.9   # a piece joins a cone whole when this share of its points lie on the cone (else only its
+#                      points on the cone nearer to it than to the piece's own surface) …
+ABSORB_GAP = 5.0     # … and its points come within this many point spacings of the cone's points
+ABSORB_ROUNDS = 6
+
+
+def _fit_params(params: dict) -> dict:
+    """A cluster's segments.json cone parameters (lists, degrees) as a kernel guess (arrays, radians)."""
+    return {"apex": np.asarray(params["apex"], float), "axis": np.asarray(params["axis"], float),
+            "half_angle": float(np.radians(params["half_angle"])), "point": np.asarray(params["point"], float),
+            "radius_at_point": float(params["radius_at_point"])}
+
+
+def _own_residuals(c, p: np.ndarray) -> np.ndarray:
+    """Distances of ``p`` to a plane or cylinder cluster's own surface."""
+    from freecad_voxinspect.primitives.cylinder import axis_distances
+
+    if c.type == "plane":
+        return p @ c.normal - c.offset
+    return axis_distances(p, c.axis_point, c.axis) - c.radius
+
+
+def _spacing(p: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    sub = p[:: max(1, len(p) // 2000)]
+    return float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) / np.sqrt(max(1, len(p) // 2000))
+
+
+def absorb_into_cones(points: np.ndarray, clusters: list, labels: np.ndarray, sigma: float,
+                      min_points: int) -> tuple:
+    """A cone the remainder found in part (a drafted core: its narrow strips look flat or cylindrical within the
+    noise and went to plane and cylinder clusters before the remainder saw what was left): every smaller plane,
+    cylinder or free-form cluster of which ≥ ``ABSORB_SHARE`` of the points lie within 3·max(rms, σ) of the cone
+    joins it whole, and of the others the points within that band that lie nearer the cone than their own
+    cluster's surface (a spurious cylinder across the core and a rib) — when they come within ``ABSORB_GAP`` point
+    spacings of the cone's points; so do the unassigned points on it next to it. The cone is refit
+    on the union with the kernel (its previous parameters the first guess) and keeps the points within
+    3·max(rms, σ) of the refit, repeated while points join. Returns (clusters, labels); ids stay dense."""
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    cones = sorted((c for c in clusters if c.type == "cone" and c.params and len(c.points) >= min_points),
+                   key=lambda c: -len(c.points))
+    if not cones:
+        return clusters, labels
+    labels = labels.copy()
+    members = {c.id: c.points for c in clusters}
+    current = {c.id: c for c in clusters}
+    changed = False
+    for c0 in cones:
+        c = current[c0.id]
+        guess = _fit_params(c.params)
+        for _ in range(ABSORB_ROUNDS):
+            own = points[members[c.id]]
+            tol = 3.0 * max(c.rms, sigma)
+            tree = cKDTree(own)
+            gap = ABSORB_GAP * _spacing(own)
+            take = []
+            for o in clusters:
+                if o.id == c.id or o.type not in ("plane", "cylinder", "freeform") or not len(members[o.id]) \
+                        or len(members[o.id]) >= len(members[c.id]):
+                    continue
+                po = members[o.id]
+                rc = np.abs(cone_residuals(guess, points[po]))
+                on = rc <= tol
+                if not on.any():
+                    continue
+                if on.mean() >= ABSORB_SHARE:
+                    on[:] = True   # the whole piece: a strip of the cone
+                elif o.type != "freeform":   # its points nearer the cone than its own surface
+                    on &= rc < np.abs(_own_residuals(o, points[po]))
+                near = tree.query(points[po[on]], k=1, distance_upper_bound=gap)[0] <= gap
+                if near.any():
+                    take.append((o.id, po[on]))
+            free = np.flatnonzero(labels < 0)
+            free = free[np.abs(cone_residuals(guess, points[free])) <= tol]
+            if len(free):
+                free = free[tree.query(points[free], k=1, distance_upper_bound=gap)[0] <= gap]
+            if not take and not len(free):
+                break
+            idx = np.unique(np.concatenate([members[c.id], free] + [t for _, t in take]))
+            fit = fit_primitive("cone", points[idx], guess=guess)
+            if not fit.ok:
+                break
+            res = fit.residuals(points[idx])
+            keep = np.abs(res) <= 3.0 * max(fit.rms, sigma)
+            idx = idx[keep]
+            if not len(np.setdiff1d(idx, members[c.id], assume_unique=True)):
+                break   # nothing joined
+            fit = fit_primitive("cone", points[idx], guess=fit.params)
+            if not fit.ok:
+                break
+            for j, t in take:
+                members[j] = np.setdiff1d(members[j], idx, assume_unique=True)
+            labels[labels == c.id] = -1
+            labels[idx] = c.id
+            members[c.id] = idx
+            guess = fit.params
+            rms = float(np.sqrt(np.mean(fit.residuals(points[idx]) ** 2)))
+            c = replace(c, points=idx, params=fit.to_json(), rms=rms)
+            current[c.id] = c
+            changed = True
+    if not changed:
+        return clusters, labels
+    out, relabel = [], np.full(len(clusters) + 1, -1, dtype=np.int32)
+    for c in clusters:
+        c = current[c.id]
+        idx = members[c.id]
+        if len(idx) < min_points:
+            continue
+        if len(idx) != len(c.points):
+            c = replace(c, points=idx)   # gave points to a cone (plane and cylinder fits kept: most points stay)
+        relabel[c.id] = len(out)
+        out.append(replace(c, id=len(out)))
+    labels = relabel[labels]
+    return out, labels
