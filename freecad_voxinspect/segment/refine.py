@@ -19,6 +19,8 @@ from freecad_voxinspect.primitives.cylinder import axis_distances, fit_cylinder
 from freecad_voxinspect.primitives.plane import fit_plane
 from freecad_voxinspect.segment.voxel import VoxelGrid, stable_order
 
+LIKELY_CAP = 2.0   # boundary points go to the likeliest surface; its scale counts up to this many σ
+
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=np.int64)
 
 
@@ -115,7 +117,13 @@ def assign_points(points: np.ndarray, grid: VoxelGrid, voxel_owner: np.ndarray, 
         labels[pidx[fast]] = surf[fast]
         multi = ok & ~single
         if multi.any():
-            mp, ms, md = pidx[multi], surf[multi], dist[multi] / tol[surf[multi]]
+            # the most likely surface (Gaussian residuals of scale s = tol/k): (d/s)² + 2·ln s, so that of two
+            # surfaces a point lies equally many of their σ from, the less noisy one (a rim seen square-on
+            # beside a wall seen at grazing incidence) takes it; s in the log term at most LIKELY_CAP·σ (an rms
+            # beyond that is form deviation, a bowed face's, not noise)
+            scale = tol[surf[multi]] / k
+            md = (dist[multi] / scale) ** 2 + 2.0 * np.log(np.minimum(scale, LIKELY_CAP * sigma))
+            mp, ms = pidx[multi], surf[multi]
             order = np.lexsort((md, mp))
             mp, ms = mp[order], ms[order]
             first = np.r_[True, mp[1:] != mp[:-1]]
