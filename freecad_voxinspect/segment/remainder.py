@@ -139,7 +139,91 @@ def detect_remainder(points: np.ndarray, rest: np.ndarray, sigma: float, min_poi
             out.append(RemainderCluster(fit.kind, rest[left[inliers]], fit, rms))
             left = left[~inliers]
         if len(left) >= min_points:
+            # several faces joined smoothly (a fillet tangent to its planes) that no one model explains:
+            # surfaces grown from local patches, then what is left is free form
+            keep = np.ones(len(left), dtype=bool)
+            for kind, sub, fit in seeded_surfaces(points[rest[left]], normals[left], sigma, min_points):
+                rms = float(np.sqrt(np.mean(fit.residuals(points[rest[left[sub]]]) ** 2)))
+                out.append(RemainderCluster(kind, rest[left[sub]], fit, rms))
+                keep[sub] = False
+            left = left[keep]
+        if len(left) >= min_points:
             out.append(RemainderCluster("freeform", rest[left], None, float("nan")))
+    return out
+
+
+SEEDS = 24            # seeded surfaces: local patches tried per extraction …
+PATCH = 24            # … of this many nearest points each …
+SEED_ROUNDS = 8       # … extractions per free-form region
+SEED_KINDS = ("plane", "cylinder", "sphere", "cone")
+SEED_GAIN = 1.1       # a model with more parameters must hold this many times the inliers of a simpler one
+SEED_EVAL = 4000      # consensus counted on at most this many points of the region
+
+
+def seeded_surfaces(p: np.ndarray, normals: np.ndarray, sigma: float, min_points: int) -> list:
+    """(kind, indices into ``p``, fit) of the surfaces inside a region no single model explains: each round
+    fits every kind of ``SEED_KINDS`` to ``SEEDS`` local patches (``PATCH`` nearest points of evenly spread
+    seeds), counts each fit's points within 3σ, keeps the one with the most (a simpler kind wins unless the
+    other holds ``SEED_GAIN`` times as many), refits it on the connected part of its inliers that holds the
+    seed and extracts that part if it has ≥ ``min_points`` points. Deterministic (evenly strided seeds)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    out = []
+    idx = np.arange(len(p))
+    for _ in range(SEED_ROUNDS):
+        if len(idx) < max(min_points, PATCH):
+            break
+        q, nq = p[idx], normals[idx]
+        tree = cKDTree(q)
+        ev = np.arange(0, len(q), max(1, len(q) // SEED_EVAL))
+        best = None
+        for s in np.linspace(0, len(q) - 1, min(SEEDS, len(q))).astype(int):
+            _, nb = tree.query(q[s], k=PATCH)
+            got = []
+            for kind in SEED_KINDS:
+                f = fit_primitive(kind, q[nb], normals=nq[nb])
+                if not f.ok or f.rms > 2.0 * sigma:
+                    continue
+                got.append((int(np.count_nonzero(np.abs(f.residuals(q[ev])) <= 3.0 * sigma)), kind, f))
+            if not got:
+                continue
+            pick = got[0]
+            for g in got[1:]:
+                if g[0] > SEED_GAIN * pick[0]:
+                    pick = g
+            if best is None or pick[0] > best[0]:
+                best = (pick[0], pick[1], pick[2], s)
+        if best is None:
+            break
+        _, kind, f, s = best
+        part = None
+        for _ in range(2):   # the connected inliers holding the seed, refit on them
+            inl = np.flatnonzero(np.abs(f.residuals(q)) <= 3.0 * sigma)
+            if len(inl) < min_points or s not in set(inl.tolist()):
+                part = None
+                break
+            dist, nb = cKDTree(q[inl]).query(q[inl], k=min(NEIGHBOURS, len(inl) - 1) + 1)
+            far = 4.0 * float(np.median(dist[:, 1]))
+            src = np.repeat(np.arange(len(inl)), nb.shape[1] - 1)
+            ok = dist[:, 1:].ravel() <= far
+            graph = coo_matrix((np.ones(int(ok.sum())), (src[ok], nb[:, 1:].ravel()[ok])), shape=(len(inl),) * 2)
+            _, comp = connected_components(graph, directed=False)
+            part = inl[comp == comp[int(np.searchsorted(inl, s))]]
+            if len(part) < min_points:
+                part = None
+                break
+            g = fit_primitive(kind, q[part], normals=nq[part], guess=f.params)
+            if not g.ok:
+                break
+            f = g
+        if part is None or len(part) < min_points:
+            break
+        out.append((kind, idx[part], f))
+        keep = np.ones(len(idx), dtype=bool)
+        keep[part] = False
+        idx = idx[keep]
     return out
 
 
