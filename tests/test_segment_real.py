@@ -55,9 +55,11 @@ def _mean_iou(face: np.ndarray, labels: np.ndarray) -> float:
 
 # mean IoU of this segmentation (deterministic) as measured when the floor was set, and CloudCompare 2.11
 # RANSAC's in the same bench run (bench/segment.py --real fit4cad; CloudCompare has no seed, it varies)
-# (PC6, PC8, PC13, PC15 raised when free-form regions got seeded surfaces: 0.407/0.388/0.564/0.327 before)
+# (PC6, PC8, PC13, PC15 raised when free-form regions got seeded surfaces and rough facets of a cylinder give it
+# their points on it: 0.407/0.388/0.564/0.327 before, 0.662/0.827/0.617/0.637 after — each now at or above
+# CloudCompare's in the bench run of that day: 0.436/0.536/0.558/0.564)
 FIT4CAD_FLOOR = {"PC3": (0.67, 0.630), "PC4": (0.70, 0.603), "PC6": (0.65, 0.436), "PC7": (0.44, 0.090),
-                 "PC8": (0.81, 0.535), "PC13": (0.60, 0.599), "PC15": (0.54, 0.563), "PC20": (0.41, 0.330),
+                 "PC8": (0.81, 0.535), "PC13": (0.60, 0.599), "PC15": (0.62, 0.563), "PC20": (0.41, 0.330),
                  "PC30": (0.67, 0.480), "PC33": (0.99, 0.609)}
 
 

@@ -383,7 +383,8 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
                     continue
                 po = points[members[o.id][:: max(1, len(members[o.id]) // 2000)]]
                 res = np.abs(axis_distances(po, c.axis_point, c.axis) - c.radius)
-                if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" else ABSORB_SHARE):
+                rough = o.type == "plane" and o.rms > 3.0 * sigma  # a facet of a curved face, not a plane
+                if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" or rough else ABSORB_SHARE):
                     pieces.append((o.id, po))
             # and the unassigned points on it next to it (they bridge to pieces that do not touch it)
             free = np.flatnonzero(labels < 0)
@@ -431,7 +432,9 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
         if c.id in gone:
             continue
         c = current[c.id]
-        if len(members[c.id]) != len(c.points):  # a cylinder piece that gave up its points on a larger one
+        if len(members[c.id]) != len(c.points) and c.type == "plane":  # a rough facet's rest
+            c = replace(c, points=members[c.id])
+        elif len(members[c.id]) != len(c.points):  # a cylinder piece that gave up its points on a larger one
             idx = members[c.id]
             try:
                 f = fit_cylinder(points[idx], c.axis, c.axis_point, c.radius, max_points=10_000)

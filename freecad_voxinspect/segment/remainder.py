@@ -155,7 +155,7 @@ def detect_remainder(points: np.ndarray, rest: np.ndarray, sigma: float, min_poi
 SEEDS = 24            # seeded surfaces: local patches tried per extraction …
 PATCH = 24            # … of this many nearest points each …
 SEED_ROUNDS = 8       # … extractions per free-form region
-SEED_KINDS = ("plane", "cylinder", "sphere", "cone")
+SEED_KINDS = ("plane", "cylinder", "sphere")   # (a cone on a 24-point patch is ill-posed and slow)
 SEED_GAIN = 1.1       # a model with more parameters must hold this many times the inliers of a simpler one
 SEED_EVAL = 4000      # consensus counted on at most this many points of the region
 
