@@ -341,8 +341,9 @@ def test_bowed_plate_is_inspected(moulded):
 # --------------------------------------------------------------------------------------- points vs mesh
 
 
-@pytest.mark.xfail(strict=False, reason="#12: the point scan of the draft box's rib end segments at IoU 0.81 against "
-                                      "0.94 from its STL (the mesh side is right since the denoised-area sampling)")
+@pytest.mark.xfail(strict=False, reason="#12: the point scan of the draft box's rib end segments at IoU 0.891 (labels by "
+                                      "distance to the CAD) against 0.938 from its STL, the test's bar 0.9 (the mesh "
+                                      "side is right since the denoised-area sampling)")
 def test_points_and_mesh_segment_alike(moulded, tmp_path):
     """The draft box's scan as PLY points and as an STL mesh (the part's fine tessellation + the same noise,
     bow and pose, the unseen faces left out): the same faces are found in both (needs the mesh reader)."""
