@@ -37,7 +37,7 @@ from freecad_voxinspect.common.arrays import orthonormal_frame as orthonormal_ba
 from freecad_voxinspect.primitives.cylinder import axis_distances
 from freecad_voxinspect.segment.localfit import local_fits
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
-from freecad_voxinspect.segment.remainder import detect_remainder
+from freecad_voxinspect.segment.remainder import absorb_into_cones, detect_remainder
 from freecad_voxinspect.segment.refine import Surface, assign_points, grow_smooth, merge_surfaces, refit, voxel_label_counts
 from freecad_voxinspect.segment.threshold import Threshold, iterative_threshold
 from freecad_voxinspect.segment.voxel import VoxelGrid, parse_voxels, stable_order, voxelize
@@ -278,6 +278,7 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         t = lap("remainder", t)
         # what the remainder could not place whole: a cylinder found in pieces, fillets between planes
         clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points)
+        clusters, labels = absorb_into_cones(points, clusters, labels, sigma, min_points)
         t = lap("absorb_curved", t)
         clusters, labels = _add_fillets(points, clusters, labels, sigma, min_points)
         t = lap("fillets", t)
@@ -382,7 +383,8 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
                     continue
                 po = points[members[o.id][:: max(1, len(members[o.id]) // 2000)]]
                 res = np.abs(axis_distances(po, c.axis_point, c.axis) - c.radius)
-                if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" else ABSORB_SHARE):
+                rough = o.type == "plane" and o.rms > 3.0 * sigma  # a facet of a curved face, not a plane
+                if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" or rough else ABSORB_SHARE):
                     pieces.append((o.id, po))
             # and the unassigned points on it next to it (they bridge to pieces that do not touch it)
             free = np.flatnonzero(labels < 0)
@@ -430,7 +432,9 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
         if c.id in gone:
             continue
         c = current[c.id]
-        if len(members[c.id]) != len(c.points):  # a cylinder piece that gave up its points on a larger one
+        if len(members[c.id]) != len(c.points) and c.type == "plane":  # a rough facet's rest
+            c = replace(c, points=members[c.id])
+        elif len(members[c.id]) != len(c.points):  # a cylinder piece that gave up its points on a larger one
             idx = members[c.id]
             try:
                 f = fit_cylinder(points[idx], c.axis, c.axis_point, c.radius, max_points=10_000)

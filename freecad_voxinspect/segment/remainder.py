@@ -19,6 +19,7 @@ import numpy as np
 
 from freecad_voxinspect.common.arrays import mad_scale
 from freecad_voxinspect.primitives import PrimitiveFit, fit_primitive
+from freecad_voxinspect.primitives.cone import residuals as cone_residuals
 
 NORMAL_ANGLE = 15.0     # degrees between neighbouring normals of one smooth region
 NEIGHBOURS = 10
@@ -138,5 +139,209 @@ def detect_remainder(points: np.ndarray, rest: np.ndarray, sigma: float, min_poi
             out.append(RemainderCluster(fit.kind, rest[left[inliers]], fit, rms))
             left = left[~inliers]
         if len(left) >= min_points:
+            # several faces joined smoothly (a fillet tangent to its planes) that no one model explains:
+            # surfaces grown from local patches, then what is left is free form
+            keep = np.ones(len(left), dtype=bool)
+            for kind, sub, fit in seeded_surfaces(points[rest[left]], normals[left], sigma, min_points):
+                rms = float(np.sqrt(np.mean(fit.residuals(points[rest[left[sub]]]) ** 2)))
+                out.append(RemainderCluster(kind, rest[left[sub]], fit, rms))
+                keep[sub] = False
+            left = left[keep]
+        if len(left) >= min_points:
             out.append(RemainderCluster("freeform", rest[left], None, float("nan")))
     return out
+
+
+SEEDS = 24            # seeded surfaces: local patches tried per extraction …
+PATCH = 24            # … of this many nearest points each …
+SEED_ROUNDS = 8       # … extractions per free-form region
+SEED_KINDS = ("plane", "cylinder", "sphere")   # (a cone on a 24-point patch is ill-posed and slow)
+SEED_GAIN = 1.1       # a model with more parameters must hold this many times the inliers of a simpler one
+SEED_EVAL = 4000      # consensus counted on at most this many points of the region
+
+
+def seeded_surfaces(p: np.ndarray, normals: np.ndarray, sigma: float, min_points: int) -> list:
+    """(kind, indices into ``p``, fit) of the surfaces inside a region no single model explains: each round
+    fits every kind of ``SEED_KINDS`` to ``SEEDS`` local patches (``PATCH`` nearest points of evenly spread
+    seeds), counts each fit's points within 3σ, keeps the one with the most (a simpler kind wins unless the
+    other holds ``SEED_GAIN`` times as many), refits it on the connected part of its inliers that holds the
+    seed and extracts that part if it has ≥ ``min_points`` points. Deterministic (evenly strided seeds)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    out = []
+    idx = np.arange(len(p))
+    for _ in range(SEED_ROUNDS):
+        if len(idx) < max(min_points, PATCH):
+            break
+        q, nq = p[idx], normals[idx]
+        tree = cKDTree(q)
+        ev = np.arange(0, len(q), max(1, len(q) // SEED_EVAL))
+        best = None
+        for s in np.linspace(0, len(q) - 1, min(SEEDS, len(q))).astype(int):
+            _, nb = tree.query(q[s], k=PATCH)
+            got = []
+            for kind in SEED_KINDS:
+                f = fit_primitive(kind, q[nb], normals=nq[nb])
+                if not f.ok or f.rms > 2.0 * sigma:
+                    continue
+                got.append((int(np.count_nonzero(np.abs(f.residuals(q[ev])) <= 3.0 * sigma)), kind, f))
+            if not got:
+                continue
+            pick = got[0]
+            for g in got[1:]:
+                if g[0] > SEED_GAIN * pick[0]:
+                    pick = g
+            if best is None or pick[0] > best[0]:
+                best = (pick[0], pick[1], pick[2], s)
+        if best is None:
+            break
+        _, kind, f, s = best
+        part = None
+        for _ in range(2):   # the connected inliers holding the seed, refit on them
+            inl = np.flatnonzero(np.abs(f.residuals(q)) <= 3.0 * sigma)
+            if len(inl) < min_points or s not in set(inl.tolist()):
+                part = None
+                break
+            dist, nb = cKDTree(q[inl]).query(q[inl], k=min(NEIGHBOURS, len(inl) - 1) + 1)
+            far = 4.0 * float(np.median(dist[:, 1]))
+            src = np.repeat(np.arange(len(inl)), nb.shape[1] - 1)
+            ok = dist[:, 1:].ravel() <= far
+            graph = coo_matrix((np.ones(int(ok.sum())), (src[ok], nb[:, 1:].ravel()[ok])), shape=(len(inl),) * 2)
+            _, comp = connected_components(graph, directed=False)
+            part = inl[comp == comp[int(np.searchsorted(inl, s))]]
+            if len(part) < min_points:
+                part = None
+                break
+            g = fit_primitive(kind, q[part], normals=nq[part], guess=f.params)
+            if not g.ok:
+                break
+            f = g
+        if part is None or len(part) < min_points:
+            break
+        out.append((kind, idx[part], f))
+        keep = np.ones(len(idx), dtype=bool)
+        keep[part] = False
+        idx = idx[keep]
+    return out
+
+
+ABSORB_SHARE = 0.9   # a piece joins a cone whole when this share of its points lie on the cone (else only its
+#                      points on the cone nearer to it than to the piece's own surface) …
+ABSORB_GAP = 5.0     # … and its points come within this many point spacings of the cone's points
+ABSORB_ROUNDS = 6
+
+
+def _fit_params(params: dict) -> dict:
+    """A cluster's segments.json cone parameters (lists, degrees) as a kernel guess (arrays, radians)."""
+    return {"apex": np.asarray(params["apex"], float), "axis": np.asarray(params["axis"], float),
+            "half_angle": float(np.radians(params["half_angle"])), "point": np.asarray(params["point"], float),
+            "radius_at_point": float(params["radius_at_point"])}
+
+
+def _own_residuals(c, p: np.ndarray) -> np.ndarray:
+    """Distances of ``p`` to a plane or cylinder cluster's own surface."""
+    from freecad_voxinspect.primitives.cylinder import axis_distances
+
+    if c.type == "plane":
+        return p @ c.normal - c.offset
+    return axis_distances(p, c.axis_point, c.axis) - c.radius
+
+
+def _spacing(p: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    sub = p[:: max(1, len(p) // 2000)]
+    return float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) / np.sqrt(max(1, len(p) // 2000))
+
+
+def absorb_into_cones(points: np.ndarray, clusters: list, labels: np.ndarray, sigma: float,
+                      min_points: int) -> tuple:
+    """A cone the remainder found in part (a drafted core: its narrow strips look flat or cylindrical within the
+    noise and went to plane and cylinder clusters before the remainder saw what was left): every smaller plane,
+    cylinder or free-form cluster of which ≥ ``ABSORB_SHARE`` of the points lie within 3·max(rms, σ) of the cone
+    joins it whole, and of the others the points within that band that lie nearer the cone than their own
+    cluster's surface (a spurious cylinder across the core and a rib) — when they come within ``ABSORB_GAP`` point
+    spacings of the cone's points; so do the unassigned points on it next to it. The cone is refit
+    on the union with the kernel (its previous parameters the first guess) and keeps the points within
+    3·max(rms, σ) of the refit, repeated while points join. Returns (clusters, labels); ids stay dense."""
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    cones = sorted((c for c in clusters if c.type == "cone" and c.params and len(c.points) >= min_points),
+                   key=lambda c: -len(c.points))
+    if not cones:
+        return clusters, labels
+    labels = labels.copy()
+    members = {c.id: c.points for c in clusters}
+    current = {c.id: c for c in clusters}
+    changed = False
+    for c0 in cones:
+        c = current[c0.id]
+        guess = _fit_params(c.params)
+        for _ in range(ABSORB_ROUNDS):
+            own = points[members[c.id]]
+            tol = 3.0 * max(c.rms, sigma)
+            tree = cKDTree(own)
+            gap = ABSORB_GAP * _spacing(own)
+            take = []
+            for o in clusters:
+                if o.id == c.id or o.type not in ("plane", "cylinder", "freeform") or not len(members[o.id]) \
+                        or len(members[o.id]) >= len(members[c.id]):
+                    continue
+                po = members[o.id]
+                rc = np.abs(cone_residuals(guess, points[po]))
+                on = rc <= tol
+                if not on.any():
+                    continue
+                if on.mean() >= ABSORB_SHARE:
+                    on[:] = True   # the whole piece: a strip of the cone
+                elif o.type != "freeform":   # its points nearer the cone than its own surface
+                    on &= rc < np.abs(_own_residuals(o, points[po]))
+                near = tree.query(points[po[on]], k=1, distance_upper_bound=gap)[0] <= gap
+                if near.any():
+                    take.append((o.id, po[on]))
+            free = np.flatnonzero(labels < 0)
+            free = free[np.abs(cone_residuals(guess, points[free])) <= tol]
+            if len(free):
+                free = free[tree.query(points[free], k=1, distance_upper_bound=gap)[0] <= gap]
+            if not take and not len(free):
+                break
+            idx = np.unique(np.concatenate([members[c.id], free] + [t for _, t in take]))
+            fit = fit_primitive("cone", points[idx], guess=guess)
+            if not fit.ok:
+                break
+            res = fit.residuals(points[idx])
+            keep = np.abs(res) <= 3.0 * max(fit.rms, sigma)
+            idx = idx[keep]
+            if not len(np.setdiff1d(idx, members[c.id], assume_unique=True)):
+                break   # nothing joined
+            fit = fit_primitive("cone", points[idx], guess=fit.params)
+            if not fit.ok:
+                break
+            for j, t in take:
+                members[j] = np.setdiff1d(members[j], idx, assume_unique=True)
+            labels[labels == c.id] = -1
+            labels[idx] = c.id
+            members[c.id] = idx
+            guess = fit.params
+            rms = float(np.sqrt(np.mean(fit.residuals(points[idx]) ** 2)))
+            c = replace(c, points=idx, params=fit.to_json(), rms=rms)
+            current[c.id] = c
+            changed = True
+    if not changed:
+        return clusters, labels
+    out, relabel = [], np.full(len(clusters) + 1, -1, dtype=np.int32)
+    for c in clusters:
+        c = current[c.id]
+        idx = members[c.id]
+        if len(idx) < min_points:
+            continue
+        if len(idx) != len(c.points):
+            c = replace(c, points=idx)   # gave points to a cone (plane and cylinder fits kept: most points stay)
+        relabel[c.id] = len(out)
+        out.append(replace(c, id=len(out)))
+    labels = relabel[labels]
+    return out, labels
