@@ -307,9 +307,22 @@ def grow_smooth(points: np.ndarray, labels: np.ndarray, surfaces: list, sigma: f
         cur = labels[cand]
         if np.all(cur == i):
             continue
-        dist, nb = cKDTree(points[cand]).query(points[cand], k=neighbours + 1)
-        dist, nb = dist[:, 1:], nb[:, 1:]
-        far = 5.0 * float(np.median(dist[:, 0]))  # no jumps across gaps
+        pc = points[cand]
+        tree = cKDTree(pc)
+        far = 5.0 * float(np.median(tree.query(pc, k=2, workers=-1)[0][:, 1]))  # no jumps across gaps
+        # the k-NN lists (of the same tree: the same lists) only where the growth uses them: the points it
+        # expands from or tests (below), not the candidates it never reaches
+        dist = np.empty((len(cand), neighbours))
+        nb = np.empty((len(cand), neighbours), dtype=np.int64)
+        known = np.zeros(len(cand), dtype=bool)
+
+        def knn(idx):
+            q = idx[~known[idx]]
+            if len(q):
+                dq, jq = tree.query(pc[q], k=neighbours + 1, workers=-1)
+                dist[q], nb[q] = dq[:, 1:], jq[:, 1:]
+                known[q] = True
+
         r = d[cand]
         # the local normal (its point and neighbours) must follow the surface's: a chain of close points (several
         # stations, noise) otherwise walks around a sharp edge — across the 0.8 mm rim to the other wall of a shell
@@ -321,13 +334,22 @@ def grow_smooth(points: np.ndarray, labels: np.ndarray, surfaces: list, sigma: f
             if accepted.sum() < min_points:
                 continue
         frontier = np.flatnonzero(accepted)
+        rest = np.flatnonzero(~accepted)
+        if len(rest) and len(frontier):  # only accepted points with a not-accepted candidate within the gap
+            near = cKDTree(pc[rest]).query(pc[frontier], k=1, distance_upper_bound=far * (1.0 + 2e-9),
+                                           workers=-1)[0]
+            frontier = frontier[near <= far * (1.0 + 1e-9)]  # (a superset of those with a usable edge)
+        else:
+            frontier = frontier[:0]
         while len(frontier):
+            knn(frontier)
             step, dst = dist[frontier], nb[frontier]
             src = np.repeat(frontier, neighbours).reshape(step.shape)
             ok = (step <= far) & ~accepted[dst]
             todo = np.unique(dst[ok][facing[dst[ok]] == 0])
             if len(todo):
-                facing[todo] = np.where(_facing(points[cand], todo, nb[todo], s), 1, -1)
+                knn(todo)
+                facing[todo] = np.where(_facing(pc, todo, nb[todo], s), 1, -1)
             ok[ok] = facing[dst[ok]] > 0
             ok[ok] = np.abs(r[dst[ok]] - r[src[ok]]) <= tol + GROW_SLOPE * step[ok]
             frontier = np.unique(dst[ok])
