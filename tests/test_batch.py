@@ -336,6 +336,7 @@ def test_the_macro_runs_headless_in_freecadcmd(cavity_set, tmp_path):
     args = {"cad": str(d / "latching_lever.step"), "plan": str(d / "plan.csv"),
             "scans": [str(d / "cavity_1.ply"), str(d / "cavity_4.ply"), str(cavity_set["broken"])],  # 2 + broken
             "out": str(tmp_path / "macro"), "workers": 2, "mould": "M-204", "note": "macro run",
+            "align": "bestfit",
             "date": "2024-05-03T10:00:00"}
     (tmp_path / "args.json").write_text(json.dumps(args))
     env = dict(os.environ, VOXINSPECT_BATCH_JSON=str(tmp_path / "args.json"), HOME=str(tmp_path),
@@ -344,6 +345,7 @@ def test_the_macro_runs_headless_in_freecadcmd(cavity_set, tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "VoxInspect batch: 2/3 cavities inspected; rejected: cavity_4(1)" in proc.stdout
+    assert "alignment: bestfit" in proc.stdout  # the JSON's "align" reached the batch
     assert "cavity cavity_9 failed" in proc.stdout
     out = tmp_path / "macro"
     assert {"summary.csv", "report.pdf", "report.html", "results.qif", "voxinspect.sqlite",
@@ -351,6 +353,7 @@ def test_the_macro_runs_headless_in_freecadcmd(cavity_set, tmp_path):
     FreeCAD = import_freecad()
     from freecad_voxinspect.workbench.app import document
 
+    assert json.loads((out / "results" / "cavity_4.json").read_text())["alignment"]["method"] == "bestfit"
     doc = FreeCAD.openDocument(str(out / "latching_lever_cavities.FCStd"))
     try:
         groups = {g.ResultName: g for g in document.result_groups(doc)}
@@ -360,3 +363,128 @@ def test_the_macro_runs_headless_in_freecadcmd(cavity_set, tmp_path):
         assert groups["cavity_1"].Worst == "accept"
     finally:
         FreeCAD.closeDocument(doc.Name)
+
+
+# ------------------------------------------------------------------------------------ --align (#11)
+
+#: datum face B (Face1, the 16 × 2 end face) moulded this much proud in cavity "cavity_b" (as test_align_mode.py)
+B_PROUD = 0.06
+
+
+def datum_plan():
+    """POS: position Ø0.05 of pin Face8 to A|B|C (A = Face3, B = Face1, C = Face2); PIN: its diameter."""
+    from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
+
+    chars = [Characteristic(id="POS", characteristic="position", features=("Face8",), nominal=0.0, lower=None,
+                            upper=0.05, datums=("A", "B", "C")),
+             Characteristic(id="PIN", characteristic="diameter", features=("Face7",), nominal=2.0, lower=-0.02,
+                            upper=0.02)]
+    return Plan("csv", "mm", chars, [Datum("A", ("Face3",)), Datum("B", ("Face1",)), Datum("C", ("Face2",))])
+
+
+@pytest.fixture(scope="module")
+def datum_set(tmp_path_factory):
+    """The lever's STEP, the datum plan (plan.json) and two cavities: cavity_a perfect, cavity_b with datum B
+    0.06 mm proud (spacing 0.15 mm, σ 4 µm, random poses)."""
+    from freecad_voxinspect.cloud.io import write_cloud
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
+    from freecad_voxinspect.workbench.app.parts import build_part, save_step
+    from freecad_voxinspect.workbench.app.shapes import nominal_from_shape
+
+    d = tmp_path_factory.mktemp("datums")
+    shape = build_part("latching_lever")[0]
+    cad = save_step(shape, d / "latching_lever.step")
+    nominal = nominal_from_shape(shape, name="latching_lever")
+    datum_plan().write(d / "plan.json")
+    for k, cavity in enumerate(("cavity_a", "cavity_b")):
+        scan = virtual_scan(nominal, spacing=0.15, sigma=0.004, outlier_fraction=0.0015, misalign=True, seed=40 + k)
+        pts = scan.points.copy()
+        if cavity == "cavity_b":
+            on_b = scan.face == nominal.face_names.index("Face1")
+            assert on_b.sum() > 300
+            pts[on_b] += B_PROUD * (scan.transform[:3, :3] @ np.array([-1.0, 0.0, 0.0]))  # Face1's normal is −x
+        write_cloud(d / f"{cavity}.ply", pts)
+    return {"cad": cad, "plan": d / "plan.json", "dir": d}
+
+
+@pytest.fixture(scope="module")
+def by_mode(datum_set, tmp_path_factory):
+    """One batch per --align mode: datums in-process, bestfit in 2 worker processes."""
+    from freecad_voxinspect.common.vocabulary import ALIGN_MODES
+
+    d = datum_set["dir"]
+    return {mode: run_batch(datum_set["cad"], datum_set["plan"], str(d / "cavity_*.ply"),
+                            tmp_path_factory.mktemp(f"align_{mode}"), workers=0 if mode == "datums" else 2,
+                            date="2024-05-02T09:00:00", align=mode, mould="M-1")
+            for mode in ALIGN_MODES}
+
+
+def test_align_goes_to_every_cavity_and_is_written_in_results_and_summary(by_mode):
+    """Every cavity's results.json says the frame it was evaluated in (alignment.method, POS's methods.alignment),
+    the BatchResult and the report's header say it too; the proud datum face B rejects POS in its own datum frame
+    (value ≈ 2 × 0.06) and not in the best fit of the whole scan, where the pin moves by the lean of the pose only —
+    the mode really reached the inspection of each cavity, also in worker processes."""
+    for mode, res in by_mode.items():
+        assert res.align == mode and res.failed == ()
+        for cavity in ("cavity_a", "cavity_b"):
+            doc = json.loads((res.out_dir / "results" / f"{cavity}.json").read_text())
+            assert doc["alignment"]["method"] == mode and doc["alignment"]["pose"] == "bestfit"
+            pos = next(c for c in doc["characteristics"] if c["id"] == "POS")
+            assert pos["methods"]["alignment"] == mode
+        assert "alignment:       " + mode in res.files["report_html"].read_text(encoding="utf-8")
+    pos = {mode: {m.cavity: m for m in res.summary.measurements if m.characteristic == "POS"}
+           for mode, res in by_mode.items()}
+    assert pos["datums"]["cavity_b"].verdict == "reject"
+    assert pos["datums"]["cavity_b"].value == pytest.approx(2 * B_PROUD, abs=0.015)
+    assert pos["bestfit"]["cavity_b"].verdict in ("accept", "undecided")
+    assert pos["bestfit"]["cavity_b"].value <= 0.6 * pos["datums"]["cavity_b"].value
+    for mode in by_mode:
+        assert pos[mode]["cavity_a"].verdict == "accept"
+        pin = {m.cavity: m for m in by_mode[mode].summary.measurements if m.characteristic == "PIN"}
+        assert {c: m.verdict for c, m in pin.items()} == {"cavity_a": "accept", "cavity_b": "accept"}
+
+
+def test_the_same_scans_in_another_frame_are_another_campaign(datum_set, tmp_path):
+    """The history's duplicate check: the same campaign rerun is recognised, the same scans with the other --align
+    are a new campaign even when every verdict is the same."""
+    args = (datum_set["cad"], datum_set["plan"], datum_set["dir"] / "cavity_a.ply")
+    kw = dict(workers=0, date="2024-05-02T09:00:00", db=tmp_path / "h.sqlite")
+    first = run_batch(*args, tmp_path / "d1", **kw)
+    again = run_batch(*args, tmp_path / "d2", **kw)
+    other = run_batch(*args, tmp_path / "b1", align="bestfit", **kw)
+    assert {m.verdict for m in first.summary.measurements} == {m.verdict for m in other.summary.measurements} \
+        == {"accept"}
+    assert again.duplicate and again.campaign == first.campaign
+    assert not other.duplicate and other.campaign != first.campaign
+
+
+def test_an_unknown_align_is_refused_before_any_work(datum_set, tmp_path):
+    for bad in ("icp", "", None, "DATUMS"):
+        with pytest.raises(InputError, match="unknown alignment"):
+            run_batch(datum_set["cad"], datum_set["plan"], datum_set["dir"] / "cavity_a.ply", tmp_path / "o",
+                      align=bad)
+    assert not (tmp_path / "o").exists()
+
+
+def inspect_as_datums(cad, scan, plan=None, *, seed=0, progress=None, align="datums"):
+    """An inspection function that takes ``align`` but ignores it (always the datum frames)."""
+    from freecad_voxinspect.pipeline.inspection import inspect_files
+
+    return inspect_files(cad, scan, plan, seed=seed)
+
+
+def test_an_inspection_that_cannot_or_does_not_use_the_frame_fails_its_cavity(datum_set, tmp_path):
+    """A custom inspection function without ``align`` runs for the default frame (as before) and fails the cavity for
+    bestfit; one that takes it but evaluates in another frame fails the cavity: never a datums result reported as a
+    bestfit one."""
+    scan = datum_set["dir"] / "cavity_a.ply"
+    res = run_batch(datum_set["cad"], datum_set["plan"], scan, tmp_path / "no_arg", workers=0,
+                    inspect_fn=inspect_or_crash, align="bestfit")
+    assert res.failed == ("cavity_a",) and "takes no 'align' argument" in res.summary.errors["cavity_a"]
+    res = run_batch(datum_set["cad"], datum_set["plan"], scan, tmp_path / "ignores", workers=0,
+                    inspect_fn=inspect_as_datums, align="bestfit")
+    assert res.failed == ("cavity_a",)
+    assert "'datums' frame, not 'bestfit'" in res.summary.errors["cavity_a"]
+    res = run_batch(datum_set["cad"], datum_set["plan"], scan, tmp_path / "default", workers=0,
+                    inspect_fn=inspect_or_crash)
+    assert res.failed == () and res.align == "datums"

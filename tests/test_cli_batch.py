@@ -107,3 +107,30 @@ def test_every_scan_broken_gives_exit_1_and_still_a_report(lever_set, tmp_path):
         rows = list(csv.DictReader(fh))
     assert [(row["characteristic"], row["verdict"]) for row in rows] == [(p[0], "not measured") for p in cases.PLAN]
     assert (tmp_path / "o" / "report.pdf").stat().st_size > 1000
+
+
+def test_align_flag_reaches_every_cavity_and_the_summary(lever_set, tmp_path):
+    """``--align bestfit`` in 2 worker processes: every cavity's results say it, so does the summary line and the
+    report; an unknown value is one line on stderr, exit 2, nothing written."""
+    import json
+
+    d = lever_set["dir"]
+    r = voxinspect("batch", "--cad", d / "latching_lever.step", "--plan", d / "plan.csv", "--scans",
+                   f"{d}/cavity_[45].ply", "--out", tmp_path / "bf", "--workers", "2", "--align", "bestfit",
+                   "--no-progress")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "2/2 cavities inspected" in r.stdout and "alignment: bestfit;" in r.stdout
+    for cavity in ("cavity_4", "cavity_5"):
+        doc = json.loads((tmp_path / "bf" / "results" / f"{cavity}.json").read_text())
+        assert doc["alignment"]["method"] == "bestfit"
+    assert "alignment:       bestfit" in (tmp_path / "bf" / "report.html").read_text(encoding="utf-8")
+    with (tmp_path / "bf" / "summary.csv").open(newline="") as fh:
+        rejected = {(row["cavity"], row["characteristic"]) for row in csv.DictReader(fh) if row["verdict"] == "reject"}
+    assert rejected == {("cavity_4", "D1"), ("cavity_5", "H")}  # no datums in this plan: the same verdicts
+
+    r = voxinspect("batch", "--cad", d / "latching_lever.step", "--plan", d / "plan.csv", "--scans",
+                   d / "cavity_4.ply", "--out", tmp_path / "bad", "--align", "sideways", "--no-progress")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--align" in lines[0] and "sideways" in lines[0], r.stderr
+    assert not (tmp_path / "bad").exists()

@@ -12,6 +12,7 @@ import sys
 
 from freecad_voxinspect.common import options
 from freecad_voxinspect.common.progress import cli_progress
+from freecad_voxinspect.common.vocabulary import ALIGN_MODES
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -28,6 +29,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--note", default="", metavar="TEXT", help="operator note stored with the campaign")
     parser.add_argument("--date", metavar="ISO",
                         help="campaign date (default now), e.g. 2024-05-02 or 2024-05-02T10:00")
+    parser.add_argument("--align", choices=ALIGN_MODES, default=ALIGN_MODES[0],
+                        help="frame of the datum-referenced characteristics of every cavity, as in voxinspect "
+                             "inspect: datums (default; each in its own datum reference frame fitted to the scan) "
+                             "or bestfit (the best-fit alignment of the whole scan)")
     parser.add_argument("--seed", type=options.seed, default=0, help="base seed of the per-cavity seeds (default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
@@ -41,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     with cli_progress("batch", enabled=not args.no_progress) as progress:
         result = run_batch(args.cad, args.plan, scans, args.out, workers=args.workers, scheduler=args.scheduler,
                            progress=progress, seed=args.seed, db=args.db, mould=args.mould, note=args.note,
-                           date=args.date)
+                           date=args.date, align=args.align)
     s = result.summary
     for cavity, error in s.errors.items():
         print(f"voxinspect batch: cavity {cavity} failed: {error}", file=sys.stderr)
@@ -49,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     rejected = [c.cavity for c in s.cavity_stats if c.rejected]
     print(f"{n_ok}/{len(s.cavities)} cavities inspected, {len(s.characteristics)} characteristics; "
           f"cavities with rejects: {', '.join(rejected) or 'none'}; undecided: {len(s.further_decision)}; "
-          f"worst cavity: {s.worst_cavity or '–'}; {result.seconds:.1f} s")
+          f"worst cavity: {s.worst_cavity or '–'}; alignment: {result.align}; {result.seconds:.1f} s")
     for name, error in result.output_errors.items():
         print(f"voxinspect batch: error: {name} not written: {error}", file=sys.stderr)
     if result.duplicate:

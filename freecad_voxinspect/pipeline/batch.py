@@ -18,7 +18,10 @@ Design:
   ``distributed.Client(scheduler).get_executor()`` (the ``concurrent.futures`` interface); the scan and CAD
   paths must then be readable by the workers;
 - a cavity that fails (bad file, inspection error, even a crashed worker) becomes an error in the summary
-  and the batch goes on; only bad batch arguments (missing CAD, no scans) raise.
+  and the batch goes on; only bad batch arguments (missing CAD, no scans, an unknown ``align``) raise;
+- ``align`` (``datums`` | ``bestfit``, as ``voxinspect inspect --align``) goes to every cavity's inspection; each
+  cavity's ``alignment.method`` says it, and so do :attr:`BatchResult.align` and the report's header. A cavity
+  whose results name another frame fails rather than passing for one evaluated as asked.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from typing import Callable, Iterable, Sequence
 from freecad_voxinspect.common.errors import InputError, VoxInspectError
 from freecad_voxinspect.common.interpreter import python_executable  # noqa: F401  (also this module's API)
 from freecad_voxinspect.common.progress import Cancelled, ProgressFn, null_progress
+from freecad_voxinspect.common.vocabulary import ALIGN_MODES
 from freecad_voxinspect.report.summary import CavityOutcome, Summary, summarize
 
 log = logging.getLogger(__name__)
@@ -61,6 +65,8 @@ class BatchResult:
     output_errors: dict = field(default_factory=dict)
     #: True when the history already held this very campaign (same part, mould, date, CAD, plan and scans)
     duplicate: bool = False
+    #: the frame of the datum-referenced characteristics of every cavity (:data:`ALIGN_MODES`, ``--align``)
+    align: str = ALIGN_MODES[0]
 
     @property
     def failed(self) -> tuple:
@@ -129,6 +135,24 @@ def _resolve_inspect(inspect_fn) -> Callable:
     return inspect_fn
 
 
+def check_align(align) -> str:
+    """``align`` if it is one of :data:`ALIGN_MODES`, else an :class:`InputError` naming the choices."""
+    if not isinstance(align, str) or align not in ALIGN_MODES:
+        raise InputError(f"unknown alignment {align!r} (use {' or '.join(ALIGN_MODES)})", field="align")
+    return align
+
+
+def _takes_align(fn) -> bool:
+    """Whether the inspection function ``fn`` accepts an ``align`` keyword (by name or through ``**options``)."""
+    import inspect as _inspect
+
+    try:
+        params = _inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.kind is p.VAR_KEYWORD or (p.name == "align" and p.kind is not p.POSITIONAL_ONLY) for p in params)
+
+
 def _jsonable(obj):
     """Plain-JSON copy of a results dict (numpy scalars/arrays → Python numbers/lists)."""
     if isinstance(obj, dict):
@@ -143,10 +167,13 @@ def _jsonable(obj):
 
 
 def inspect_cavity(inspect_fn, cad: str, scan: str, plan: str | None, seed: int,
-                   progress: ProgressFn = null_progress, readers: tuple = ()) -> tuple:
+                   progress: ProgressFn = null_progress, readers: tuple = (), *, align: str = ALIGN_MODES[0]) -> tuple:
     """Inspect one cavity (runs in a worker): ``(results | None, error | None, seconds)``; never raises
     except :class:`Cancelled`. ``readers``: the modules that registered CAD readers in the batch process
-    (:func:`freecad_voxinspect.nominal.readers.providers`), imported first in a fresh worker."""
+    (:func:`freecad_voxinspect.nominal.readers.providers`), imported first in a fresh worker. ``align`` is
+    passed to the inspection function; one that takes no ``align`` is called without it for the default
+    ("datums", what it did before the option existed) and fails the cavity for any other mode; results whose
+    ``alignment.method`` names another frame fail the cavity (never a bestfit result passing for datums)."""
     t0 = time.perf_counter()
     try:
         if readers:
@@ -154,9 +181,19 @@ def inspect_cavity(inspect_fn, cad: str, scan: str, plan: str | None, seed: int,
 
             load_providers(readers)
         fn = _resolve_inspect(inspect_fn)
-        results = fn(cad, scan, plan, seed=seed, progress=progress)
+        options = {"seed": seed, "progress": progress}
+        if _takes_align(fn):
+            options["align"] = align
+        elif align != ALIGN_MODES[0]:
+            raise VoxInspectError(f"the inspection function {getattr(fn, '__name__', fn)!r} takes no 'align' "
+                                  f"argument: cannot inspect with --align {align}")
+        results = fn(cad, scan, plan, **options)
         if not isinstance(results, dict):
             raise VoxInspectError(f"the inspection returned {type(results).__name__}, not a results dict")
+        frame = results.get("alignment")
+        used = frame.get("method") if isinstance(frame, dict) else None
+        if used is not None and used != align:
+            raise VoxInspectError(f"the inspection evaluated the datums in the '{used}' frame, not '{align}' as asked")
         return _jsonable(results), None, time.perf_counter() - t0
     except Cancelled:
         raise
@@ -236,12 +273,12 @@ def _dask_executor(scheduler):
     return client.get_executor(pure=False), client
 
 
-def _run_parallel(executor, tasks: list, inspect_fn, on_done) -> list:
+def _run_parallel(executor, tasks: list, inspect_fn, on_done, align: str = ALIGN_MODES[0]) -> list:
     """Submit all tasks, call ``on_done`` as each completes; returns the tasks whose worker died."""
     from freecad_voxinspect.nominal.readers import providers
 
     prov = providers()
-    futures = {executor.submit(inspect_cavity, inspect_fn, *t[1:], readers=prov): t for t in tasks}
+    futures = {executor.submit(inspect_cavity, inspect_fn, *t[1:], readers=prov, align=align): t for t in tasks}
     broken = []
     try:
         for fut in cf.as_completed(futures):
@@ -261,7 +298,8 @@ def _run_parallel(executor, tasks: list, inspect_fn, on_done) -> list:
     return broken
 
 
-def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: ProgressFn) -> dict:
+def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: ProgressFn,
+                 align: str = ALIGN_MODES[0]) -> dict:
     """{cavity: (results, error, seconds)} for every task (cavity, cad, scan, plan, seed)."""
     done: dict = {}
     n = len(tasks)
@@ -275,7 +313,7 @@ def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: Pro
     if scheduler is not None:
         executor, client = _dask_executor(scheduler)
         try:
-            _run_parallel(executor, tasks, inspect_fn, on_done)
+            _run_parallel(executor, tasks, inspect_fn, on_done, align)
         finally:
             executor.shutdown(wait=False)
             if client is not None:
@@ -285,11 +323,11 @@ def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: Pro
         for k, task in enumerate(tasks):
             def sub(f, stage, k=k, name=task[0]):
                 progress(0.9 * (k + max(0.0, min(1.0, f))) / n, f"{name}: {stage}")
-            on_done(task, inspect_cavity(inspect_fn, *task[1:], progress=sub))
+            on_done(task, inspect_cavity(inspect_fn, *task[1:], progress=sub, align=align))
         return done
     pool = _process_pool(min(workers, n))
     try:
-        broken = _run_parallel(pool, tasks, inspect_fn, on_done)
+        broken = _run_parallel(pool, tasks, inspect_fn, on_done, align)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
@@ -301,7 +339,7 @@ def _inspect_all(tasks: list, inspect_fn, workers: int, scheduler, progress: Pro
         try:
             from freecad_voxinspect.nominal.readers import providers
 
-            res = single.submit(inspect_cavity, inspect_fn, *task[1:], readers=providers()).result()
+            res = single.submit(inspect_cavity, inspect_fn, *task[1:], readers=providers(), align=align).result()
         except cf.process.BrokenProcessPool:
             res = (None, "the inspection crashed the worker process (segmentation fault or out of memory)", 0.0)
         finally:
@@ -440,14 +478,17 @@ def _write_output(name: str, path: Path | None, errors: dict, writer):
 
 def run_batch(cad, plan, scans, out_dir, workers: int = 1, scheduler=None,
               progress: ProgressFn = null_progress, inspect_fn=None, *, seed: int = 0, db=None,
-              mould: str = "", note: str = "", date: str | None = None, part: str | None = None) -> BatchResult:
+              mould: str = "", note: str = "", date: str | None = None, part: str | None = None,
+              align: str = ALIGN_MODES[0]) -> BatchResult:
     """Inspect every scan (one per cavity) against ``cad``/``plan`` and write the comparison into ``out_dir``.
 
     ``scans``: a glob pattern, a path or a list of them; ``workers``: processes (0 = in-process);
     ``scheduler``: a Dask scheduler address (or Client/LocalCluster) instead of local processes;
     ``inspect_fn``: ``f(cad, scan, plan, *, seed, progress) -> results dict`` (default
     ``inspect.inspect_files``; must be picklable for workers); ``db``: history database (default
-    ``out_dir/voxinspect.sqlite``); ``mould``/``note``/``date``: the campaign (``date`` ISO 8601).
+    ``out_dir/voxinspect.sqlite``); ``mould``/``note``/``date``: the campaign (``date`` ISO 8601); ``align``
+    (:data:`ALIGN_MODES`, ``voxinspect inspect --align``): the frame every cavity's datum-referenced
+    characteristics are evaluated in.
 
     Checked before any cavity is inspected: the arguments, the output paths (no folder, device or input where
     a file goes), the names (no control characters in cavity names or characteristic ids) and the history
@@ -470,6 +511,7 @@ def run_batch(cad, plan, scans, out_dir, workers: int = 1, scheduler=None,
         raise InputError("plan file not found", path=plan, field="plan")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise InputError(f"workers must be an integer ≥ 0, got {workers!r}", field="workers")
+    align = check_align(align)
     date = history.parse_date(date, field="date")
     scan_paths = resolve_scans(scans)
     out_dir = Path(out_dir).expanduser().resolve()
@@ -493,7 +535,7 @@ def run_batch(cad, plan, scans, out_dir, workers: int = 1, scheduler=None,
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(p.stem, str(cad), str(p), None if plan is None else str(plan), cavity_seed(p.stem, seed))
              for p in scan_paths]
-    done = _inspect_all(tasks, inspect_fn, workers, scheduler, progress)
+    done = _inspect_all(tasks, inspect_fn, workers, scheduler, progress, align)
     outcomes = tuple(CavityOutcome(t[0], t[2], *done[t[0]][:2], seconds=done[t[0]][2]) for t in tasks)
     for o in outcomes:
         if not o.ok:
@@ -511,7 +553,7 @@ def run_batch(cad, plan, scans, out_dir, workers: int = 1, scheduler=None,
                                          lambda: write_summary_csv(summary, out_dir / "summary.csv"))
     progress(0.92, "report")
     meta = ReportMeta(part=summary.part, mould=mould, date=campaign_date, note=note, cad=str(cad),
-                      plan=str(plan) if plan else "")
+                      plan=str(plan) if plan else "", align=align)
     rep = _write_output("report.pdf/report.html", out_dir / "report.pdf", errors,
                         lambda: write_report(summary, out_dir, meta))
     if rep is None:  # neither page may survive from an older run
@@ -530,7 +572,9 @@ def run_batch(cad, plan, scans, out_dir, workers: int = 1, scheduler=None,
     # worker or with another voxinspect that changes a verdict is a new campaign, not a duplicate
     outcome_key = ";".join(sorted(f"{m.cavity}|{m.characteristic}|{m.verdict}" for m in summary.measurements)
                            + sorted(f"{c}|failed" for c in summary.errors))
-    fingerprint = hashlib.sha256(f"{fingerprint}|{outcome_key}".encode("utf-8")).hexdigest()
+    # the default frame adds nothing, so campaigns recorded before --align existed (all "datums") still match
+    frame = "" if align == ALIGN_MODES[0] else f"|align={align}"
+    fingerprint = hashlib.sha256(f"{fingerprint}|{outcome_key}{frame}".encode("utf-8")).hexdigest()
     known = history.find_campaign(db_path, fingerprint)
     campaign = history.record_campaign(db_path, summary, part=summary.part, mould=mould, date=campaign_date,
                                        note=note, cad=str(cad), plan=str(plan) if plan else "",
@@ -541,7 +585,8 @@ def run_batch(cad, plan, scans, out_dir, workers: int = 1, scheduler=None,
     files["db"] = db_path
     progress(1.0, f"{len(outcomes) - len(summary.errors)}/{len(outcomes)} cavities inspected")
     return BatchResult(out_dir=out_dir, summary=summary, outcomes=outcomes, files=files, campaign=campaign,
-                       seconds=time.perf_counter() - t0, output_errors=errors, duplicate=duplicate)
+                       seconds=time.perf_counter() - t0, output_errors=errors, duplicate=duplicate, align=align)
 
 
-__all__ = ["BatchResult", "CavityOutcome", "cavity_seed", "resolve_scans", "inspect_cavity", "run_batch"]
+__all__ = ["BatchResult", "CavityOutcome", "cavity_seed", "check_align", "resolve_scans", "inspect_cavity",
+           "run_batch"]

@@ -25,6 +25,8 @@ class ReportMeta:
     note: str = ""
     cad: str = ""
     plan: str = ""
+    #: the frame of the datum-referenced characteristics (``--align``); "" = not stated
+    align: str = ""
 
     def lines(self, summary: Summary) -> list:
         n_ok = len(summary.cavities) - len(summary.errors)
@@ -35,6 +37,7 @@ class ReportMeta:
                f"note:            {self.note or '–'}",
                f"CAD:             {self.cad or '–'}",
                f"plan:            {self.plan or '(PMI of the CAD)'}",
+               *([f"alignment:       {self.align}"] if self.align else []),
                f"cavities:        {len(summary.cavities)} ({n_ok} inspected, {len(summary.errors)} failed)",
                f"characteristics: {len(summary.characteristics)}",
                f"cavities with a rejected characteristic: {rejected}",
