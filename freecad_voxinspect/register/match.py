@@ -108,6 +108,32 @@ def _trim(face: NominalFace, pts: np.ndarray, rounds: int = 2, k: float = 4.0) -
     return keep
 
 
+BAND = 0.3  # mm: the default match band; points beyond it are taken only by a widened band (FaceMatch.beyond)
+DETACHED_SLOPE, DETACHED_STEP = 0.5, 0.05  # a widened band's point is detached beyond this slope + step (mm)
+
+
+def detached_points(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: float) -> int:
+    """How many of a face's points beyond :data:`BAND` (signed distances ``d``) sit next to (footprint on the
+    nominal surface within ``reach``) one of its points within the band at a jump in distance steeper than
+    :data:`DETACHED_SLOPE`: a surface not in the CAD beside the face (a rib, a boss, a flash), not the face itself
+    deviating, whose points form one surface continuous with the rest (a tilted, shifted or bent face)."""
+    outer = np.abs(d) > BAND
+    if outer.sum() < 10 or outer.all():
+        return 0
+    if face.kind == "plane":
+        foot = pts - np.outer(d, np.asarray(face.params["normal"], float))
+    else:  # cylinder: along the radius onto the nominal radius
+        a = np.asarray(face.params["axis"], float) / np.linalg.norm(face.params["axis"])
+        v = pts - np.asarray(face.params["center"], float)
+        rad = v - np.outer(v @ a, a)
+        r = np.maximum(np.linalg.norm(rad, axis=1), 1e-12)
+        foot = pts - rad * ((r - float(face.params["radius"])) / r)[:, None]
+    gap, j = cKDTree(foot[~outer]).query(foot[outer], k=1, distance_upper_bound=reach, workers=-1)
+    near = np.isfinite(gap)
+    jump = np.abs(d[outer][near] - d[~outer][j[near]])
+    return int(np.count_nonzero(jump > DETACHED_STEP + DETACHED_SLOPE * gap[near]))
+
+
 def nearest_samples(points: np.ndarray, samples: SurfaceSamples, reach: float,
                     order: np.ndarray | None = None) -> tuple:
     """(distance, index) of every point's nearest nominal sample within ``reach`` (inf, len(samples) beyond).
@@ -150,7 +176,7 @@ def scan_spacing_estimate(points: np.ndarray, probe: int = 5000, k: int = 12) ->
 
 
 def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
-                clusters, band: float = 0.3, edge_margin: float = 0.15, min_points: int = 20,
+                clusters, band: float = BAND, edge_margin: float = 0.15, min_points: int = 20,
                 order: np.ndarray | None = None, scan_spacing: float | None = None) -> tuple:
     """({face name: FaceMatch}, [face name or None per cluster]) for points already in CAD coordinates
     (``order``: a spatially coherent permutation of the points, for speed only; ``scan_spacing``: the
@@ -187,9 +213,10 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
         d = surface_distance(face, points[cand])
         near = np.abs(d) <= band if d is not None else dist[cand] <= band
         beyond = int(np.count_nonzero(~near))
-        cand = cand[near]
+        cand, d = cand[near], None if d is None else d[near]
         if edge_margin > 0:
-            cand = cand[edge_dist[cand] >= edge_margin]
+            inside = edge_dist[cand] >= edge_margin
+            cand, d = cand[inside], None if d is None else d[inside]
         # coverage of the face's interior (beyond the edge margin, where the neighbours' edge points are gone)
         own = sample_order[sample_bounds[i]:sample_bounds[i + 1]]
         inner = own[edge_of_sample[own] >= edge_margin] if edge_margin > 0 else own
@@ -207,7 +234,16 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
                     "(occluded, lying on the table, or only outliers in its band)"))
                 continue
         if len(cand) >= 12:
-            cand = cand[_trim(face, points[cand])]
+            keep = _trim(face, points[cand])
+            cand, d = cand[keep], None if d is None else d[keep]
+        # a widened band must not take a neighbouring surface that is not in the CAD (what the trim left of it)
+        if band > BAND and d is not None:
+            n = detached_points(face, points[cand], d, 3 * max(spacing, scan_spacing))
+            if n >= max(10, 0.01 * len(cand)):
+                matches[face.name] = FaceMatch(face.name, np.zeros(0, dtype=np.int64), (), (
+                    f"{face.name} not measured: {n} of its scan points within ±{band:.2g} mm lie on another surface "
+                    "beside it, not in the CAD (a rib, boss or flash: detached from the face's own points)"), beyond)
+                continue
         reason = ""
         if len(cand) < min_points:
             reason = (f"only {len(cand)} scan points on {face.name} away from its edges "
