@@ -11,9 +11,9 @@ its value may not move by more than its uncertainty, or it is "not measured" —
 * rib: a thin (0.1 mm) partial cylinder wall coaxial with pin Face7 (Ø2, z 2…5), 0.5 and 1.5 mm beside it, over
   140° and z 2…4, both sides scanned; with the pin behind it scanned (a double layer) and hidden (the rib's points
   touch the pin's only along the rib's edges). Before the fix (register/match.py ``detached_points``) the 0.5 mm
-  rib was taken by the ±1.2 mm band — found at spacing 0.1 mm, pin behind scanned: D1 measured Ø2.2996 (clean
-  2.0001, U 0.004), its cylindricity 0.631 and its position 0.544, three wrong rejects; now the pin is "not
-  measured" with the reason. The ribs 1.0 and 1.5 mm away lie beyond the reach of the ±0.6 band and never
+  rib was taken by the ±1.2 mm band and measured as the pin — three wrong rejects: with this module's scans, pin
+  behind scanned, D1 Ø2.4219 (clean 1.9996, U 0.023), cylindricity 0.745, position 0.775; pin behind hidden, D1
+  Ø2.4508, cylindricity 0.554, position 0.950. Now the pin is "not measured" with the reason. The ribs 1.0 and 1.5 mm away lie beyond the reach of the ±0.6 band and never
   started the widening;
 * flash: a 0.1 mm fin out of side face Face2 at mid height, 12 mm long, 0.5 and 1.5 mm out: the band is widened
   to ±1.2 mm, the plane's robust trim drops the fin's points (a minority, spread along the normal) and the check
