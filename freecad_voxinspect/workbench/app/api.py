@@ -252,11 +252,15 @@ def export_report(doc, path, *, group=None) -> dict:
     return {k: Path(v) for k, v in written.items()}
 
 
-def export_drawing(doc, pdf_path, svg_path=None, *, group=None):
-    """Build the annotated TechDraw page of the newest (or the given) result group and export it to PDF (and SVG).
-    Needs the GUI: headless it raises :class:`VoxInspectError`. Returns the page."""
+def export_drawing(doc, pdf_path, svg_path=None, *, group=None, sheet=None):
+    """Build the annotated TechDraw page(s) of the newest (or the given) result group and export them to PDF (and
+    SVG). ``sheet``: "auto" / None (chosen from the part's extent and its balloons) or ``A4`` … ``A0``; a table
+    too long for the sheet continues on further sheets (pages of the PDF; ``x_sheet2.svg``, …). Needs the GUI:
+    headless it raises :class:`VoxInspectError`. Returns the first page."""
+    if sheet is not None and str(sheet).strip().lower() != "auto":
+        drawing.get_sheet(sheet)  # a bad size is named before anything is built
     if not FreeCAD.GuiUp:
         raise VoxInspectError(drawing.GUI_NEEDED)
-    page = drawing.build_page(doc, group)
+    page = drawing.build_page(doc, group, sheet=sheet)
     drawing.export_page(page, os.fspath(pdf_path), None if svg_path is None else os.fspath(svg_path))
     return page

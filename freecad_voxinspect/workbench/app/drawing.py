@@ -1,26 +1,38 @@
-"""The annotated TechDraw page of one result group, as a designer hands it on.
+"""The annotated TechDraw page(s) of one result group, as a designer hands them on.
 
-A3 landscape, VoxInspect's own template (ISO 5457 frame, a title block whose fields have known widths: part,
-cavity, plan, date, scale, sheet, verdict counts), third-angle projection: top view above the front view, right
-view beside it, an isometric view in the free corner. One standard scale (ISO 5455: 1:1, 1:2, 2:1, 1:5, 5:1, …)
-for the three orthographic views, the largest at which they fit the view area with room for the balloons; the
-isometric view gets its own. A balloon per characteristic, on the view that shows its feature best, with its
-id, actual value, deviation and nominal + tolerance, coloured by verdict and placed so that it overlaps no view,
-caption or other balloon (greedy search around the view). A results table — a ``TechDraw::DrawViewSpreadsheet`` of
-a ``Spreadsheet::Sheet``, the table TechDraw builds headless on 0.20 and 1.x — with a row per characteristic and
-its verdict cell coloured. Face names appear only in the table's "Feature" column, as a secondary reference.
+An ISO 216 A sheet in landscape (A4 … A0), VoxInspect's own template of that size (ISO 5457 frame, a title block
+whose fields have known widths: part, cavity, plan, date, scale, sheet, verdict counts), third-angle projection:
+top view above the front view, right view beside it, an isometric view in the free corner. The sheet is chosen
+from the part's extent and the number of balloons (:func:`choose_sheet`: the smallest sheet on which the views are
+drawn large enough and every balloon finds a free place), or forced (``sheet="A2"``). One standard scale (ISO
+5455: 1:1, 1:2, 2:1, 1:5, 5:1, …) for the three orthographic views, the largest at which they fit the view area
+with room for the balloons; the isometric view gets its own. A balloon per characteristic — per instance of a
+pattern (``instances`` of the results: each its own balloon, value and verdict colour) — on the view that shows
+its feature best, with its id, actual value, deviation and nominal + tolerance, coloured by verdict and placed so
+that it overlaps no view, caption or other balloon (greedy search around the view). A results table — a
+``TechDraw::DrawViewSpreadsheet`` of a ``Spreadsheet::Sheet``, the table TechDraw builds headless on 0.20 and
+1.x — with a row per characteristic and its verdict cell coloured; every text at least 2.5 mm high (ISO 3098,
+at 1:1 print): rows that do not fit the first sheet continue on further sheets (more TechDraw pages of the same
+size, "Sheet 2/2" in their title block) instead of shrinking. Face names appear only in the table's "Feature"
+column, as a secondary reference.
 
 The page is built with App-side TechDraw objects (possible headless); colours of balloons are view properties
-and exporting to PDF/SVG needs TechDrawGui, so :func:`export_page` requires the GUI. Face positions on a view
-are projected like TechDraw projects (its view frame, centred on the shape's bounding box in that frame; the test
-compares with the edges TechDraw drew).
+and exporting to PDF/SVG needs TechDrawGui, so :func:`export_page` requires the GUI. The export is written to
+temporary files and moved into place once complete (the sheets of a drawing joined into one PDF with poppler's
+``pdfunite``; one SVG per sheet): an error leaves no half-written file. Face positions on a view are projected
+like TechDraw projects (its view frame, centred on the shape's bounding box in that frame; the test compares with
+the edges TechDraw drew).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import subprocess
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import FreeCAD
@@ -29,17 +41,104 @@ from freecad_voxinspect.common.errors import VoxInspectError
 from freecad_voxinspect.plan.model import is_geometric, is_face_name, normalise_characteristic
 from freecad_voxinspect.workbench.app import document, labels, preferences, transaction
 
-#: VoxInspect's template (fields sized for the texts written into them); FreeCAD's A3 landscape as a fallback
-OWN_TEMPLATE = Path(__file__).resolve().parents[3] / "resources" / "templates" / "VoxInspect_A3_Landscape.svg"
+#: VoxInspect's templates, one per sheet size (fields sized for the texts written into them)
+TEMPLATE_DIR = Path(__file__).resolve().parents[3] / "resources" / "templates"
+#: the A3 one (the default sheet); FreeCAD's A3 landscape as a fallback
+OWN_TEMPLATE = TEMPLATE_DIR / "VoxInspect_A3_Landscape.svg"
 #: FreeCAD's A3 landscape title-block template, by its name in FreeCAD 1.x, then 0.20/0.21 (first present wins)
 TEMPLATES = ("A3_Landscape_TD.svg", "A3_LandscapeTD.svg")
-PAGE_W, PAGE_H = 420.0, 297.0
-#: page rectangles (x0, y0, x1, y1) in mm, TechDraw's page frame (origin bottom left, y up)
-FRAME = (20.0, 10.0, 410.0, 287.0)
-TITLE_BLOCK = (230.0, 10.0, 410.0, 46.0)
-VIEW_AREA = (22.0, 48.0, 258.0, 285.0)
-TABLE_AREA = (262.0, 48.0, 408.0, 285.0)
-NOTES_AREA = (22.0, 12.0, 228.0, 46.0)
+#: ISO 216 A sizes in landscape, (width, height) mm, smallest first
+SHEETS = {"A4": (297.0, 210.0), "A3": (420.0, 297.0), "A2": (594.0, 420.0), "A1": (841.0, 594.0),
+          "A0": (1189.0, 841.0)}
+#: what ``sheet=`` takes: "auto" (chosen from the part and its balloons) or a size
+SHEET_CHOICES = ("auto",) + tuple(SHEETS)
+#: results table columns: header, width (mm); each header fits its column at the table's text height
+TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 26.0), ("Nominal", 13.0), ("Tolerance", 24.0), ("Actual", 14.0),
+                 ("Deviation", 15.0), ("U (k=2)", 13.0), ("Verdict", 20.0), ("Feature", 20.0))
+TABLE_W = sum(w for _, w in TABLE_COLUMNS)
+TABLE_GAP = 8.0  # mm between two table blocks side by side on a continuation sheet
+TABLE_TITLE_H = 9.0  # mm above a table block for its title
+#: ISO 3098: no text smaller than this (mm, at 1:1 print)
+MIN_TEXT = 2.5
+#: the table's row height (mm): its text (0.46 of a row) just above MIN_TEXT
+ROW_H = 5.5
+#: a sheet is large enough when the largest orthographic view is drawn at least this long (mm) …
+MIN_VIEW_MM = 70.0
+
+
+@dataclass(frozen=True)
+class Sheet:
+    """A landscape A sheet and its areas, page rectangles (x0, y0, x1, y1) in mm, TechDraw's page frame (origin
+    bottom left, y up): the ISO 5457 frame (20 mm filing margin left, 10 mm elsewhere), the 180 × 36 mm title block
+    bottom right, the results table at the right above it, the views left of the table, the notes left of the
+    title block; on a continuation sheet the tables take the whole area above the title block. An A4 sheet is
+    too narrow for views and table side by side: its first sheet has the views only, the table follows on
+    sheet 2."""
+
+    name: str
+    width: float
+    height: float
+
+    @property
+    def frame(self) -> tuple:
+        return (20.0, 10.0, self.width - 10.0, self.height - 10.0)
+
+    @property
+    def title_block(self) -> tuple:
+        return (self.width - 190.0, 10.0, self.width - 10.0, 46.0)
+
+    @property
+    def table_on_first(self) -> bool:
+        return self.width >= 400.0
+
+    @property
+    def table_area(self) -> tuple:
+        return (self.width - 12.0 - TABLE_W, 48.0, self.width - 12.0, self.height - 12.0)
+
+    @property
+    def view_area(self) -> tuple:
+        right = self.width - 16.0 - TABLE_W if self.table_on_first else self.width - 12.0
+        return (22.0, 48.0, right, self.height - 12.0)
+
+    @property
+    def notes_area(self) -> tuple:
+        return (22.0, 12.0, self.width - 192.0, 46.0)
+
+    @property
+    def continuation_area(self) -> tuple:
+        return (22.0, 48.0, self.width - 12.0, self.height - 12.0)
+
+    @property
+    def template(self) -> Path:
+        return TEMPLATE_DIR / f"VoxInspect_{self.name}_Landscape.svg"
+
+    def rows_per_block(self, continuation: bool = False) -> int:
+        """Table rows (header included) one table block holds (none on an A4's first sheet)."""
+        if not (continuation or self.table_on_first):
+            return 0
+        a = self.continuation_area if continuation else self.table_area
+        return int((a[3] - a[1] - TABLE_TITLE_H) / ROW_H + 1e-9)
+
+    def blocks(self, continuation: bool = False) -> int:
+        """Table blocks side by side: one on the first sheet, as many as fit on a continuation sheet."""
+        if not continuation:
+            return 1
+        a = self.continuation_area
+        return max(1, int((a[2] - a[0] + TABLE_GAP) / (TABLE_W + TABLE_GAP)))
+
+
+def get_sheet(name: str) -> Sheet:
+    """The sheet of that size (``A4`` … ``A0``, any case)."""
+    key = str(name).strip().upper()
+    if key not in SHEETS:
+        raise VoxInspectError(f"sheet {name!r}: choose one of {', '.join(SHEET_CHOICES)}")
+    return Sheet(key, *SHEETS[key])
+
+
+A3 = Sheet("A3", *SHEETS["A3"])
+PAGE_W, PAGE_H = A3.width, A3.height
+FRAME, TITLE_BLOCK, VIEW_AREA, TABLE_AREA, NOTES_AREA = (A3.frame, A3.title_block, A3.view_area, A3.table_area,
+                                                         A3.notes_area)
 #: editable text of the own template → (field width mm, font height mm), as drawn in the template
 TITLE_FIELDS = {"PartName": (116.0, 5.0), "Cavity": (56.0, 5.0), "Plan": (176.0, 3.5), "CreationDate": (29.0, 3.2),
                 "FC-Scale": (21.0, 3.2), "SheetNumber": (13.0, 3.2), "Summary": (84.0, 3.2)}
@@ -53,12 +152,9 @@ VIEWS = (
 #: ISO 5455 scales, largest first
 STANDARD_SCALES = (50.0, 20.0, 10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
 GAP_X, GAP_Y = 26.0, 17.0  # page mm left for balloons around and between the views (three gaps each way)
-BALLOON_FONT = 2.5  # mm
+BALLOON_FONT = MIN_TEXT  # mm
 CAPTION_FONT = 3.5
 CAPTION_GAP = 4.8  # mm from a view's lower edge to its caption's centre
-#: results table columns: header, width (mm)
-TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 26.0), ("Nominal", 13.0), ("Tolerance", 20.0), ("Actual", 14.0),
-                 ("Deviation", 14.0), ("U (k=2)", 12.0), ("Verdict", 19.0), ("Feature", 17.0))
 SHEET_ROW = 30.0  # spreadsheet units per row (TechDraw draws a sheet in these units; the view's scale makes mm)
 #: page mm per unit of a symbol's SVG at scale 1: TechDraw draws a symbol's (and a sheet's) SVG units as CSS px
 SYMBOL_MM = 25.4 / 96.0
@@ -477,12 +573,17 @@ def _ccw(a, b, c) -> float:
 
 
 def _segments_cross(p1, p2, q1, q2) -> bool:
+    if (max(p1[0], p2[0]) < min(q1[0], q2[0]) or max(q1[0], q2[0]) < min(p1[0], p2[0])
+            or max(p1[1], p2[1]) < min(q1[1], q2[1]) or max(q1[1], q2[1]) < min(p1[1], p2[1])):
+        return False
     d1, d2 = _ccw(q1, q2, p1), _ccw(q1, q2, p2)
     d3, d4 = _ccw(p1, p2, q1), _ccw(p1, p2, q2)
     return d1 * d2 < 0 and d3 * d4 < 0
 
 
 def _segment_hits_box(p, q, box) -> bool:
+    if max(p[0], q[0]) < box[0] or min(p[0], q[0]) > box[2] or max(p[1], q[1]) < box[1] or min(p[1], q[1]) > box[3]:
+        return False  # apart (the common case, tested first)
     if _inside((min(p[0], q[0]), min(p[1], q[1]), max(p[0], q[0]), max(p[1], q[1])), box):
         return True
     corners = ((box[0], box[1]), (box[2], box[1]), (box[2], box[3]), (box[0], box[3]))
@@ -521,6 +622,7 @@ def place_balloons(items: list, obstacles: list, area: tuple) -> list:
     for anchor, rect, w, h in items:
         best = None
         for dist in (4.0, 8.0, 13.0, 19.0, 27.0, 38.0):
+            free = []  # (leader length, order, box, leader end) of the places clear of everything
             for cx, cy in _ring(rect, dist, w, h, 2.5):
                 box = (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
                 if not _inside(box, area):
@@ -528,8 +630,11 @@ def place_balloons(items: list, obstacles: list, area: tuple) -> list:
                 if any(_overlap(box, o, 1.0) for o in obstacles) or any(_overlap(box, b, 1.5) for b, _ in placed):
                     continue
                 end = _leader_end(anchor, box)
-                cost = math.hypot(end[0] - anchor[0], end[1] - anchor[1])
-                cost += 40.0 * sum(_segments_cross(anchor, end, a, e) for _, (a, e) in placed)
+                free.append((math.hypot(end[0] - anchor[0], end[1] - anchor[1]), len(free), box, end))
+            for length, _, box, end in sorted(free):
+                if best is not None and length >= best[0]:
+                    break  # the penalties only add: no longer leader can beat the best
+                cost = length + 40.0 * sum(_segments_cross(anchor, end, a, e) for _, (a, e) in placed)
                 cost += 150.0 * sum(_segment_hits_box(anchor, end, b) for b, _ in placed)
                 cost += 150.0 * sum(_segment_hits_box(a, e, box) for _, (a, e) in placed)  # over an older leader
                 cost += 15.0 * sum(_segment_hits_box(anchor, end, o) for o in obstacles if o is not rect)
@@ -572,10 +677,13 @@ def balloon_size(text: str, size: float = BALLOON_FONT) -> tuple:
 
 # --- the page ------------------------------------------------------------------------------------------------
 
-def build_page(doc, group=None, *, colors: dict | None = None):
-    """Build (or rebuild) the drawing of ``group`` (default: the newest result group) in one transaction."""
+def build_page(doc, group=None, *, colors: dict | None = None, sheet: str | None = None):
+    """Build (or rebuild) the drawing of ``group`` (default: the newest result group) in one transaction; returns
+    its first page (:func:`pages_of` gives them all). ``sheet``: "auto" / None (:func:`choose_sheet`) or a size,
+    ``A4`` … ``A0``."""
     import TechDraw  # noqa: F401 (registers the TechDraw types)
 
+    forced = None if sheet is None or str(sheet).strip().lower() == "auto" else get_sheet(sheet)
     groups = document.result_groups(doc)
     if group is None:
         if not groups:
@@ -587,26 +695,20 @@ def build_page(doc, group=None, *, colors: dict | None = None):
     colors = colors or preferences.verdict_colors()
     results = document.results_of(group)
     shape = nominal.Shape
-    template_file = template_path()
     plan = _plan_balloons(shape, results)
+    sh, scale, boxes = choose_sheet(shape, plan, forced, len(results))
+    template_file = sh.template if sh.name != "A3" else template_path()
+    if not template_file.is_file():
+        raise VoxInspectError(f"no {sh.name} template: {template_file} is missing")
+    entries = [(row, r.Verdict) for row, r in zip(table_rows(results)[1:], results)]
+    sheets = table_sheets(entries, sh)
 
     with transaction(doc, f"VoxInspect: drawing {group.ResultName}"):
         for old in [o for o in doc.Objects if o.TypeId == "TechDraw::DrawPage"
                     and getattr(o, "VoxInspectGroup", None) == group]:
             _remove_page(doc, old)
-        page = doc.addObject("TechDraw::DrawPage", "VoxInspectPage")
-        page.Label = f"Drawing {group.ResultName}"
-        page.addProperty("App::PropertyLinkGlobal", "VoxInspectGroup", "VoxInspect", "the result group drawn")
-        page.VoxInspectGroup = group
-        page.addProperty("App::PropertyFloat", "VoxInspectScale", "VoxInspect", "scale of the orthographic views")
-        template = doc.addObject("TechDraw::DrawSVGTemplate", "VoxInspectTemplate")
-        template.Label = "Template A3"
-        template.Template = str(template_file)
-        page.Template = template
-        scale, boxes = _choose_layout(shape, plan)
-        page.VoxInspectScale = scale
-        _fill_title_block(template, group, scale)
-        layout = layout_views(shape, scale)
+        page = _new_page(doc, group, sh, template_file, 1, len(sheets), scale)
+        layout = layout_views(shape, scale, sh.view_area)
         views = []
         for name, direction, xdir, _ in VIEWS:
             cx, cy, w, h, s = layout[name]
@@ -625,13 +727,76 @@ def build_page(doc, group=None, *, colors: dict | None = None):
         doc.recompute()
         wait_for_geometry(views)
         balloons = _add_balloons(doc, page, views, layout, plan, boxes)
-        _add_table(doc, page, group, results, colors)
-        _add_notes(doc, page, group, colors)
+        more = len(sheets) > 1
+        if sheets[0]:
+            _add_table(doc, page, group, sheets[0][0], colors, sh.table_area,
+                       f"Results {group.ResultName}" + (f" (continued on sheet 2/{len(sheets)})" if more else ""))
+        _add_notes(doc, page, group, colors, sh.notes_area)
+        others = []
+        for n, blocks in enumerate(sheets[1:], 2):
+            cont = _new_page(doc, group, sh, template_file, n, len(sheets), scale)
+            area = sh.continuation_area
+            for b, rows in enumerate(blocks):
+                x0 = area[0] + b * (TABLE_W + TABLE_GAP)
+                _add_table(doc, cont, group, rows, colors, (x0, area[1], x0 + TABLE_W, area[3]),
+                           f"Results {group.ResultName}, continued ({n}/{len(sheets)})")
+            others.append(cont)
         doc.recompute()
         wait_for_geometry(views)
     if FreeCAD.GuiUp:
         style_page(page, balloons, colors)
+        for cont in others:
+            style_page(cont, [], colors)
     return page
+
+
+def _new_page(doc, group, sh: Sheet, template_file: Path, number: int, count: int, scale: float):
+    """A page of the drawing with its template, title block filled (sheet ``number`` of ``count``)."""
+    page = doc.addObject("TechDraw::DrawPage", "VoxInspectPage")
+    page.Label = f"Drawing {group.ResultName}" + (f" sheet {number}" if number > 1 else "")
+    for kind, prop, doc_text in (("App::PropertyLinkGlobal", "VoxInspectGroup", "the result group drawn"),
+                                 ("App::PropertyFloat", "VoxInspectScale", "scale of the orthographic views"),
+                                 ("App::PropertyString", "VoxInspectSheet", "sheet size (ISO 216, landscape)"),
+                                 ("App::PropertyInteger", "VoxInspectSheetNo", "number of this sheet"),
+                                 ("App::PropertyInteger", "VoxInspectSheets", "sheets of the drawing")):
+        page.addProperty(kind, prop, "VoxInspect", doc_text)
+    page.VoxInspectGroup = group
+    page.VoxInspectScale = scale
+    page.VoxInspectSheet, page.VoxInspectSheetNo, page.VoxInspectSheets = sh.name, number, count
+    template = doc.addObject("TechDraw::DrawSVGTemplate", "VoxInspectTemplate")
+    template.Label = f"Template {sh.name}" + (f" sheet {number}" if number > 1 else "")
+    template.Template = str(template_file)
+    page.Template = template
+    _fill_title_block(template, group, scale if number == 1 else None, number, count)
+    return page
+
+
+def pages_of(page) -> list:
+    """Every sheet of the drawing ``page`` belongs to, in order (the first sheet first)."""
+    group = getattr(page, "VoxInspectGroup", None)
+    if group is None:
+        return [page]
+    pages = [o for o in page.Document.Objects if o.TypeId == "TechDraw::DrawPage"
+             and getattr(o, "VoxInspectGroup", None) == group]
+    return sorted(pages, key=lambda p: getattr(p, "VoxInspectSheetNo", 1)) or [page]
+
+
+def table_sheets(entries: list, sh: Sheet) -> list:
+    """The table rows (``entries``, header excluded) split over the sheets: [[rows of each block] of each
+    sheet]; the first sheet holds one block in its table area, each continuation sheet as many blocks as fit
+    side by side above its title block. At least one sheet (with an empty block when there are no rows)."""
+    first = max(0, sh.rows_per_block() - 1)
+    out = [[entries[:first]] if sh.table_on_first else []]
+    rest = entries[first:]
+    per_block, blocks = sh.rows_per_block(True) - 1, sh.blocks(True)
+    while rest:
+        page = []
+        for _ in range(blocks):
+            if rest:
+                page.append(rest[:per_block])
+                rest = rest[per_block:]
+        out.append(page)
+    return out
 
 
 def style_page(page, balloons: list, colors: dict) -> None:
@@ -649,18 +814,48 @@ def style_page(page, balloons: list, colors: dict) -> None:
             bvo.Font = "DejaVu Sans"
 
 
+def _float_or_none(x):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def balloon_entries(obj) -> list:
+    """The balloons of one result: [(id, characteristic dict, face names)] — one for a single feature, one per
+    instance of a pattern (``instances`` of the results: ids ``D2.1``, ``D2.2``, …, each with the instance's
+    value, verdict and faces)."""
+    ch = _ch_of(obj)
+    try:
+        instances = json.loads(getattr(obj, "Instances", "") or "[]")
+    except ValueError:
+        instances = []
+    if not isinstance(instances, list) or len(instances) <= 1:
+        return [(ch["id"], ch, [str(f) for f in obj.FeatureNames])]
+    out = []
+    for i, inst in enumerate(instances, 1):
+        one = dict(ch, id=f"{ch['id']}.{i}", value=_float_or_none(inst.get("value")),
+                   verdict=str(inst.get("verdict") or "not measured"))
+        out.append((one["id"], one, [str(f) for f in inst.get("features") or obj.FeatureNames]))
+    return out
+
+
 def _plan_balloons(shape, results: list) -> list:
-    """Per result: (its best orthographic view's index, its anchor in unscaled view coordinates, its text)."""
+    """Per balloon (:func:`balloon_entries`): (its best orthographic view's index, its anchor in unscaled view
+    coordinates, its text, its verdict, its id)."""
     load = [0, 0, 0]
     centres = [view_centre(shape, VIEWS[k][1], VIEWS[k][2]) for k in range(3)]
     out = []
     for obj in results:
-        faces = [f for f in obj.FeatureNames if document.face_index(f, len(shape.Faces)) is not None]
-        k = _best_view(shape, faces, load)
-        load[k] += 1
-        point, _ = document.face_anchor(shape, faces)
-        x, y, _ = view_frame(VIEWS[k][1], VIEWS[k][2])
-        out.append((k, (point.dot(x) - centres[k][0], point.dot(y) - centres[k][1]), balloon_text(_ch_of(obj)), obj))
+        for bid, ch, names in balloon_entries(obj):
+            faces = [f for f in names if document.face_index(f, len(shape.Faces)) is not None]
+            k = _best_view(shape, faces, load)
+            load[k] += 1
+            point, _ = document.face_anchor(shape, faces)
+            x, y, _ = view_frame(VIEWS[k][1], VIEWS[k][2])
+            out.append((k, (point.dot(x) - centres[k][0], point.dot(y) - centres[k][1]), balloon_text(ch),
+                        ch["verdict"], bid))
     return out
 
 
@@ -675,24 +870,24 @@ def _obstacles(layout: dict) -> list:
     return out
 
 
-def _balloon_boxes(shape, plan: list, scale: float) -> tuple:
-    layout = layout_views(shape, scale)
+def _balloon_boxes(shape, plan: list, scale: float, sh: Sheet = A3) -> list:
+    layout = layout_views(shape, scale, sh.view_area)
     obstacles = _obstacles(layout)
     items = []
-    for k, (ox, oy), text, _ in plan:
+    for k, (ox, oy), text, *_ in plan:
         cx, cy, w, h, _ = layout[VIEWS[k][0]]
         rect = obstacles[2 * k]
         items.append(((cx + ox * scale, cy + oy * scale), rect, *balloon_size(text)))
-    return place_balloons(items, obstacles, VIEW_AREA)
+    return place_balloons(items, obstacles, sh.view_area)
 
 
-def _choose_layout(shape, plan: list) -> tuple:
+def _choose_layout(shape, plan: list, sh: Sheet = A3) -> tuple:
     """The scale (:func:`choose_scale`, one step smaller while balloons find no free place around their view, at
     most two steps: the one with the fewest such balloons) and the balloons' page boxes."""
-    first = STANDARD_SCALES.index(choose_scale(shape))
+    first = STANDARD_SCALES.index(choose_scale(shape, sh.view_area))
     best = None
     for i in range(first, min(first + 3, len(STANDARD_SCALES))):
-        boxes = _balloon_boxes(shape, plan, STANDARD_SCALES[i])
+        boxes = _balloon_boxes(shape, plan, STANDARD_SCALES[i], sh)
         unclean = sum(not clean for _, clean in boxes)
         if best is None or unclean < best[0]:
             best = (unclean, STANDARD_SCALES[i], boxes)
@@ -701,12 +896,35 @@ def _choose_layout(shape, plan: list) -> tuple:
     return best[1], best[2]
 
 
+def choose_sheet(shape, plan: list, forced: Sheet | None = None, rows: int = 0) -> tuple:
+    """(sheet, scale, balloon boxes): ``forced``, or the smallest sheet (A4 … A0) on which the largest orthographic
+    view is drawn at least :data:`MIN_VIEW_MM` long (or at the largest standard scale), every balloon finds a free
+    place and the table's ``rows`` (characteristics) fit on the first sheet; where the table fits no sheet so, the
+    smallest one meeting the rest (the table continues on further sheets); none such: the sheet with the fewest
+    balloons left without a place (the smaller of equals)."""
+    if forced is not None:
+        return (forced, *_choose_layout(shape, plan, forced))
+    longest = max(_grid_size(shape))
+    good, best = None, None
+    for name in SHEETS:
+        sh = get_sheet(name)
+        scale, boxes = _choose_layout(shape, plan, sh)
+        unclean = sum(not clean for _, clean in boxes)
+        if not unclean and (scale * longest >= MIN_VIEW_MM or scale == STANDARD_SCALES[0]):
+            if rows <= sh.rows_per_block() - 1:
+                return sh, scale, boxes
+            good = good or (sh, scale, boxes)
+        if best is None or unclean < best[0]:
+            best = (unclean, sh, scale, boxes)
+    return good or best[1:]
+
+
 def _add_balloons(doc, page, views: list, layout: dict, plan: list, boxes: list) -> list:
     out = []
-    for (k, (ox, oy), text, obj), (box, _) in zip(plan, boxes):
+    for (k, (ox, oy), text, verdict, bid), (box, _) in zip(plan, boxes):
         cx, cy, _, _, s = layout[VIEWS[k][0]]
         balloon = doc.addObject("TechDraw::DrawViewBalloon", "VoxInspectBalloon")
-        balloon.Label = f"Balloon {obj.CharacteristicId}"
+        balloon.Label = f"Balloon {bid}"
         balloon.SourceView = views[k]
         page.addView(balloon)
         balloon.Text = text
@@ -720,19 +938,20 @@ def _add_balloons(doc, page, views: list, layout: dict, plan: list, boxes: list)
                     setattr(balloon, prop, value)
                 except Exception:  # noqa: BLE001 (a value this TechDraw does not take)
                     pass
-        out.append((balloon, obj.Verdict))
+        out.append((balloon, verdict))
     return out
 
 
-def _fill_title_block(template, group, scale: float) -> None:
+def _fill_title_block(template, group, scale: float | None, number: int = 1, count: int = 1) -> None:
     texts = dict(template.EditableTexts)
     values = {"PartName": group.Part or group.Nominal.Label, "Cavity": group.ResultName, "Plan": plan_text(group),
-              "CreationDate": time.strftime("%Y-%m-%d"), "FC-Scale": scale_text(scale), "SheetNumber": "1/1",
+              "CreationDate": time.strftime("%Y-%m-%d"),
+              "FC-Scale": scale_text(scale) if scale else "\u2014", "SheetNumber": f"{number}/{count}",
               "Summary": summary_text(group),
               # FreeCAD's own templates (the fallback)
               "FC-Title": f"Inspection {group.Part or group.Nominal.Label}", "Subtitle": group.ResultName,
               "DrawingNumber": group.ResultName, "AuthorName": "VoxInspect", "SupervisorName": " ",
-              "CheckDate": " ", "Weight": " "}
+              "CheckDate": " ", "Weight": " ", "FC-Sheet": f"{number}/{count}", "FC-SH": f"{number}/{count}"}
     for key, value in values.items():
         if key in texts:
             width, size = TITLE_FIELDS.get(key, (1e9, 1.0))
@@ -771,24 +990,20 @@ def _column(i: int) -> str:
     return chr(ord("A") + i)
 
 
-def _add_table(doc, page, group, results: list, colors: dict):
-    """The results table: a spreadsheet drawn by ``TechDraw::DrawViewSpreadsheet`` in the table area, rows as
-    high as fit (5 mm down to 3 mm; characteristics that do not fit are counted in a last row)."""
+def _add_table(doc, page, group, entries: list, colors: dict, area: tuple, title_text: str):
+    """A block of the results table: ``entries`` [(row, verdict)] under the header, a spreadsheet drawn by
+    ``TechDraw::DrawViewSpreadsheet`` at the top left of ``area``, rows :data:`ROW_H` high (text just above
+    :data:`MIN_TEXT`); the caller splits the rows so that they fit (:func:`table_sheets`)."""
     import Spreadsheet  # noqa: F401 (registers Spreadsheet::Sheet)
 
-    x0, y0, x1, y1 = TABLE_AREA
-    title_h = 9.0
-    rows = table_rows(results)
-    row_h = max(3.0, min(5.0, (y1 - y0 - title_h) / len(rows)))
-    capacity = int((y1 - y0 - title_h) / row_h)
-    if len(rows) > capacity:
-        hidden = len(rows) - capacity + 1
-        rows = rows[:capacity - 1] + [["", f"… {hidden} more characteristics: see the report"] + [""] * 7]
-    k = row_h / SHEET_ROW  # mm per sheet unit
-    font_units = round(0.46 * SHEET_ROW)
+    x0, y0, x1, y1 = area
+    rows = [[h for h, _ in TABLE_COLUMNS]] + [row for row, _ in entries]
+    k = ROW_H / SHEET_ROW  # mm per sheet unit
+    font_units = table_font_units()
     font_mm = font_units * k
     sheet = doc.addObject("Spreadsheet::Sheet", "VoxInspectTableSheet")
-    sheet.Label = f"Results sheet {group.ResultName}"
+    more = f" (sheet {page.VoxInspectSheetNo})" if page.VoxInspectSheetNo > 1 else ""
+    sheet.Label = f"Results sheet {group.ResultName}{more}"
     for i, (_, width) in enumerate(TABLE_COLUMNS):
         sheet.setColumnWidth(_column(i), int(round(width / k)))
     last = _column(len(TABLE_COLUMNS) - 1)
@@ -798,12 +1013,11 @@ def _add_table(doc, page, group, results: list, colors: dict):
         for i, cell in enumerate(row):
             if cell == "":
                 continue
-            width = TABLE_COLUMNS[i][1] if (r == 1 or row[0] or i != 1) else x1 - x0 - TABLE_COLUMNS[0][1]
-            sheet.set(f"{_column(i)}{r}", "'" + fit_text(cell, width - 12.0 * k - 0.5, font_mm))
-        if r > 1 and row[0]:
+            sheet.set(f"{_column(i)}{r}", "'" + fit_text(cell, TABLE_COLUMNS[i][1] - 12.0 * k - 0.5, font_mm))
+        if r > 1:
             for i in (2, 3, 4, 5, 6):
                 sheet.setAlignment(f"{_column(i)}{r}", "right")
-            verdict = results[r - 2].Verdict
+            verdict = entries[r - 2][1]
             sheet.setBackground(f"{verdict_col}{r}", tint(colors[verdict]))
             sheet.setForeground(f"{verdict_col}{r}", tuple(0.6 * c for c in ink(colors[verdict])))
             sheet.setBackground(f"A{r}", tint(colors[verdict], 0.2))
@@ -811,7 +1025,7 @@ def _add_table(doc, page, group, results: list, colors: dict):
     sheet.setBackground(f"A1:{last}1", (0.88, 0.88, 0.88))
     doc.recompute()
     table = doc.addObject("TechDraw::DrawViewSpreadsheet", "VoxInspectTable")
-    table.Label = f"Results table {group.ResultName}"
+    table.Label = f"Results table {group.ResultName}{more}"
     page.addView(table)
     table.Source = sheet
     table.CellStart, table.CellEnd = "A1", f"{last}{len(rows)}"
@@ -819,58 +1033,105 @@ def _add_table(doc, page, group, results: list, colors: dict):
     table.TextSize = font_units
     table.LineWidth = 0.25 / k
     table.ScaleType, table.Scale = "Custom", k / SYMBOL_MM
-    width = sum(w for _, w in TABLE_COLUMNS)
-    height = len(rows) * row_h
-    table.X, table.Y = x0 + width / 2, y1 - title_h - height / 2
-    title = _text(doc, page, "VoxInspectTableTitle", [fit_text(f"Results {group.ResultName}", width, 4.5)],
-                  x0 + width / 2, y1 - 3.5, (0.0, 0.0, 0.0), 4.5)
+    height = len(rows) * ROW_H
+    table.X, table.Y = x0 + TABLE_W / 2, y1 - TABLE_TITLE_H - height / 2
+    title = _text(doc, page, "VoxInspectTableTitle", [fit_text(title_text, TABLE_W, 4.5)],
+                  x0 + TABLE_W / 2, y1 - 3.5, (0.0, 0.0, 0.0), 4.5)
     title.Label = "Results table title"
     return table
 
 
-def _add_notes(doc, page, group, colors: dict) -> None:
-    """The band left of the title block: verdict colours, how to read a balloon, the scan and its alignment."""
-    x0, y0, x1, y1 = NOTES_AREA
+def table_font_units() -> int:
+    """The table's text size in spreadsheet units (0.46 of a row)."""
+    return round(0.46 * SHEET_ROW)
+
+
+def table_text_mm() -> float:
+    """The table's text height on the page (mm)."""
+    return table_font_units() * ROW_H / SHEET_ROW
+
+
+def _add_notes(doc, page, group, colors: dict, area: tuple = NOTES_AREA) -> None:
+    """The band left of the title block: verdict colours, how to read a balloon, the scan and its alignment (the
+    legend wraps where the band is narrow, the notes are shortened to its width)."""
+    x0, y0, x1, y1 = area
+    x, y = x0, y1 - 3.0
+    for verdict in document.VERDICTS:
+        label = f"\u25A0 {verdict}"
+        w = 1.15 * text_width(label, 3.2)
+        if x > x0 and x + w > x1:
+            x, y = x0, y - 4.6
+        note = _text(doc, page, "VoxInspectLegend", [label], x + w / 2, y, ink(colors[verdict]), 3.2)
+        note.Label = f"Legend {verdict}"
+        x += w + 6.0
     rms = "n/a" if math.isnan(group.AlignmentRms) else f"{group.AlignmentRms * 1000:.1f} \u00b5m"
     lines = ["Balloon: id, actual, deviation, nominal and tolerance, verdict mark (mm, \u00b0)",
              "U: expanded measurement uncertainty (k = 2); undecided: a limit within U of the actual",
              f"Scan: {group.Points} points, alignment RMS {rms}"
              + (f"; {len(group.Warnings)} warning(s) in the report" if len(group.Warnings) else "")]
     size = 2.6
+    step = 5.0 if y >= y1 - 4.0 else 4.2
     for i, line in enumerate(lines):  # TechDraw centres an annotation on X: its width estimated generously
         line = fit_text(line, (x1 - x0) / 1.15, size)
         w = 1.15 * text_width(line, size)
-        note = _text(doc, page, "VoxInspectNote", [line], x0 + w / 2, y1 - 9.0 - i * 5.0, (0.15, 0.15, 0.15), size)
+        note = _text(doc, page, "VoxInspectNote", [line], x0 + w / 2, y - 6.0 - i * step, (0.15, 0.15, 0.15), size)
         note.Label = f"Note {i + 1}"
-    x = x0
-    for verdict in document.VERDICTS:
-        label = f"\u25A0 {verdict}"
-        w = 1.15 * text_width(label, 3.2)
-        note = _text(doc, page, "VoxInspectLegend", [label], x + w / 2, y1 - 3.0, ink(colors[verdict]), 3.2)
-        note.Label = f"Legend {verdict}"
-        x += w + 6.0
+
+
+def _sheet_path(path: Path, number: int) -> Path:
+    """``drawing.svg`` for sheet 1, ``drawing_sheet2.svg`` for sheet 2, …"""
+    return path if number == 1 else path.with_name(f"{path.stem}_sheet{number}{path.suffix}")
 
 
 def export_page(page, pdf_path, svg_path=None) -> tuple:
-    """Write ``page`` as PDF (and SVG); needs the GUI. Returns the written paths."""
+    """Write the drawing of ``page`` (every sheet, :func:`pages_of`) as one PDF (and an SVG per sheet:
+    ``x.svg``, ``x_sheet2.svg``, …); needs the GUI. Each file is written to a temporary folder beside it and
+    moved into place once whole (an error leaves the old file, or none). Without poppler's ``pdfunite`` the
+    sheets after the first are written as ``x_sheet2.pdf``, …. Returns the written paths."""
     if not FreeCAD.GuiUp:
         raise VoxInspectError(GUI_NEEDED)
+    import tempfile
+
     import FreeCADGui as Gui
     import TechDrawGui
 
+    pages = pages_of(page)
     pdf_path = Path(pdf_path)
-    pdf_path.parent.mkdir(parents=True, exist_ok=True)
-    wait_for_geometry(page.Views)
-    page.ViewObject.show()
-    Gui.updateGui()
-    TechDrawGui.exportPageAsPdf(page, str(pdf_path))
-    written = [pdf_path]
-    if svg_path is not None:
-        svg_path = Path(svg_path)
-        svg_path.parent.mkdir(parents=True, exist_ok=True)
-        TechDrawGui.exportPageAsSvg(page, str(svg_path))
-        written.append(svg_path)
-    for path in written:
-        if not path.exists() or path.stat().st_size == 0:
-            raise VoxInspectError(f"TechDraw did not write {path}")
-    return tuple(written)
+    svg_path = None if svg_path is None else Path(svg_path)
+    for target in (pdf_path, svg_path):
+        if target is not None:
+            target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".voxinspect-drawing-", dir=pdf_path.parent))
+    moves = []  # (temporary file, target)
+    try:
+        pdfs = []
+        for n, p in enumerate(pages, 1):
+            wait_for_geometry(p.Views)
+            p.ViewObject.show()
+            Gui.updateGui()
+            one = tmp / f"sheet{n}.pdf"
+            TechDrawGui.exportPageAsPdf(p, str(one))
+            pdfs.append(one)
+            if svg_path is not None:
+                svg = tmp / f"sheet{n}.svg"
+                TechDrawGui.exportPageAsSvg(p, str(svg))
+                moves.append((svg, _sheet_path(svg_path, n)))
+        for path in pdfs + [m for m, _ in moves]:
+            if not path.exists() or path.stat().st_size == 0:
+                raise VoxInspectError(f"TechDraw did not write {path.name} of the drawing {pdf_path}")
+        if len(pdfs) == 1:
+            moves.insert(0, (pdfs[0], pdf_path))
+        elif shutil.which("pdfunite"):
+            joined = tmp / "drawing.pdf"
+            proc = subprocess.run(["pdfunite", *map(str, pdfs), str(joined)], capture_output=True, text=True)
+            if proc.returncode != 0 or not joined.is_file():
+                raise VoxInspectError(f"{pdf_path}: pdfunite could not join the {len(pdfs)} sheets: "
+                                      f"{proc.stderr.strip()[:200]}")
+            moves.insert(0, (joined, pdf_path))
+        else:
+            moves[:0] = [(one, _sheet_path(pdf_path, n)) for n, one in enumerate(pdfs, 1)]
+        for src, dst in moves:
+            os.replace(src, dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return tuple(dst for _, dst in moves)
