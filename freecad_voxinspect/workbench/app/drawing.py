@@ -53,7 +53,7 @@ SHEETS = {"A4": (297.0, 210.0), "A3": (420.0, 297.0), "A2": (594.0, 420.0), "A1"
 #: what ``sheet=`` takes: "auto" (chosen from the part and its balloons) or a size
 SHEET_CHOICES = ("auto",) + tuple(SHEETS)
 #: results table columns: header, width (mm); each header fits its column at the table's text height
-TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 26.0), ("Nominal", 13.0), ("Tolerance", 24.0), ("Actual", 14.0),
+TABLE_COLUMNS = (("No.", 11.0), ("Characteristic", 26.0), ("Nominal", 15.0), ("Tolerance", 24.0), ("Actual", 14.0),
                  ("Deviation", 15.0), ("U (k=2)", 13.0), ("Verdict", 20.0), ("Feature", 20.0))
 TABLE_W = sum(w for _, w in TABLE_COLUMNS)
 TABLE_GAP = 8.0  # mm between two table blocks side by side on a continuation sheet
@@ -670,8 +670,20 @@ def _nearest_free(anchor, w: float, h: float, obstacles: list, boxes: list, area
     return None if best is None else best[1]
 
 
+def drawn_text_factor() -> float:
+    """How much larger TechDraw draws an annotation's or a balloon's text than its size property says: 1 on
+    FreeCAD 0.x; 1.36 on 1.x (measured in its exported SVG under Xvfb: a 2.5 mm balloon text is drawn 3.4 mm
+    high, a 4.5 mm annotation 6.1 mm). The layout reserves room for the text as drawn."""
+    try:
+        major = int(str(FreeCAD.Version()[0]))
+    except (ValueError, IndexError):
+        major = 0
+    return 1.0 if major < 1 else 1.36
+
+
 def balloon_size(text: str, size: float = BALLOON_FONT) -> tuple:
-    """Estimated page size (mm) of a rectangular TechDraw balloon around ``text``."""
+    """Estimated page size (mm) of a rectangular TechDraw balloon around ``text``, as drawn."""
+    size *= drawn_text_factor()
     return text_width(text, size) + 3.5, size * 1.45 + 2.0
 
 
@@ -864,9 +876,10 @@ def _obstacles(layout: dict) -> list:
     out = []
     for name, (cx, cy, w, h, _) in layout.items():
         out.append((cx - w / 2 - 1.0, cy - h / 2 - 1.0, cx + w / 2 + 1.0, cy + h / 2 + 1.0))
-        tw = text_width(name + " (1:100)", CAPTION_FONT)
+        size = CAPTION_FONT * drawn_text_factor()
+        tw = text_width(name + " (1:100)", size)
         cap = cy - h / 2 - CAPTION_GAP
-        out.append((cx - tw / 2, cap - CAPTION_FONT, cx + tw / 2, cap + CAPTION_FONT))
+        out.append((cx - tw / 2, cap - size, cx + tw / 2, cap + size))
     return out
 
 
@@ -1035,7 +1048,7 @@ def _add_table(doc, page, group, entries: list, colors: dict, area: tuple, title
     table.ScaleType, table.Scale = "Custom", k / SYMBOL_MM
     height = len(rows) * ROW_H
     table.X, table.Y = x0 + TABLE_W / 2, y1 - TABLE_TITLE_H - height / 2
-    title = _text(doc, page, "VoxInspectTableTitle", [fit_text(title_text, TABLE_W, 4.5)],
+    title = _text(doc, page, "VoxInspectTableTitle", [fit_text(title_text, TABLE_W, 4.5 * drawn_text_factor())],
                   x0 + TABLE_W / 2, y1 - 3.5, (0.0, 0.0, 0.0), 4.5)
     title.Label = "Results table title"
     return table
@@ -1056,9 +1069,10 @@ def _add_notes(doc, page, group, colors: dict, area: tuple = NOTES_AREA) -> None
     legend wraps where the band is narrow, the notes are shortened to its width)."""
     x0, y0, x1, y1 = area
     x, y = x0, y1 - 3.0
+    drawn = drawn_text_factor()
     for verdict in document.VERDICTS:
         label = f"\u25A0 {verdict}"
-        w = 1.15 * text_width(label, 3.2)
+        w = 1.15 * text_width(label, 3.2 * drawn)
         if x > x0 and x + w > x1:
             x, y = x0, y - 4.6
         note = _text(doc, page, "VoxInspectLegend", [label], x + w / 2, y, ink(colors[verdict]), 3.2)
@@ -1072,8 +1086,8 @@ def _add_notes(doc, page, group, colors: dict, area: tuple = NOTES_AREA) -> None
     size = 2.6
     step = 5.0 if y >= y1 - 4.0 else 4.2
     for i, line in enumerate(lines):  # TechDraw centres an annotation on X: its width estimated generously
-        line = fit_text(line, (x1 - x0) / 1.15, size)
-        w = 1.15 * text_width(line, size)
+        line = fit_text(line, (x1 - x0) / 1.15, size * drawn)
+        w = 1.15 * text_width(line, size * drawn)
         note = _text(doc, page, "VoxInspectNote", [line], x0 + w / 2, y - 6.0 - i * step, (0.15, 0.15, 0.15), size)
         note.Label = f"Note {i + 1}"
 
