@@ -452,7 +452,13 @@ def test_a_long_table_continues_on_a_second_sheet(ftc10_a3):
     balloons = _views(page, "TechDraw::DrawViewBalloon")
     assert len(balloons) == sum(max(1, len(json.loads(r.Instances or "[]"))) for r in results) >= 66
     assert not _views(pages[1], "TechDraw::DrawViewBalloon")
-    _assert_balloons_clear(page)
+    if drawing.drawn_text_factor() == 1.0:  # FreeCAD 0.x: A3 holds FTC-10's 66 balloons apart
+        assert page.VoxInspectUnplaced == 0
+    if page.VoxInspectUnplaced == 0:
+        _assert_balloons_clear(page)
+    else:  # 1.x: its instances and larger texts crowd a forced A3; the sheet says so instead of hiding it
+        notes = [line for n in _views(page, "TechDraw::DrawViewAnnotation") for line in n.Text]
+        assert any(line.startswith(f"{page.VoxInspectUnplaced} balloon(s) found no free place") for line in notes)
     drawing.build_page(doc, sheet="A3")  # rebuilt: the old pages, tables and spreadsheets are gone
     assert len([o for o in doc.Objects if o.TypeId == "TechDraw::DrawPage"]) == 2
     assert len([o for o in doc.Objects if o.TypeId == "Spreadsheet::Sheet"]) == 1 + len(second)
@@ -494,6 +500,7 @@ def _assert_balloons_clear(page) -> None:
 @pytest.mark.parametrize("name", ["lever", "ctc01"])
 def test_balloons_clear_of_views_and_of_each_other(page_of, name):
     doc, page = page_of(name)
+    assert page.VoxInspectUnplaced == 0
     _assert_balloons_clear(page)
 
 

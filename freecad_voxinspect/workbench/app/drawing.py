@@ -720,6 +720,9 @@ def build_page(doc, group=None, *, colors: dict | None = None, sheet: str | None
                     and getattr(o, "VoxInspectGroup", None) == group]:
             _remove_page(doc, old)
         page = _new_page(doc, group, sh, template_file, 1, len(sheets), scale)
+        page.addProperty("App::PropertyInteger", "VoxInspectUnplaced", "VoxInspect",
+                         "balloons that found no free place on this sheet (a larger sheet shows them apart)")
+        page.VoxInspectUnplaced = sum(not clean for _, clean in boxes)
         layout = layout_views(shape, scale, sh.view_area)
         views = []
         for name, direction, xdir, _ in VIEWS:
@@ -743,7 +746,7 @@ def build_page(doc, group=None, *, colors: dict | None = None, sheet: str | None
         if sheets[0]:
             _add_table(doc, page, group, sheets[0][0], colors, sh.table_area,
                        f"Results {group.ResultName}" + (f" (continued on sheet 2/{len(sheets)})" if more else ""))
-        _add_notes(doc, page, group, colors, sh.notes_area)
+        _add_notes(doc, page, group, colors, sh.notes_area, page.VoxInspectUnplaced)
         others = []
         for n, blocks in enumerate(sheets[1:], 2):
             cont = _new_page(doc, group, sh, template_file, n, len(sheets), scale)
@@ -1064,7 +1067,7 @@ def table_text_mm() -> float:
     return table_font_units() * ROW_H / SHEET_ROW
 
 
-def _add_notes(doc, page, group, colors: dict, area: tuple = NOTES_AREA) -> None:
+def _add_notes(doc, page, group, colors: dict, area: tuple = NOTES_AREA, unplaced: int = 0) -> None:
     """The band left of the title block: verdict colours, how to read a balloon, the scan and its alignment (the
     legend wraps where the band is narrow, the notes are shortened to its width)."""
     x0, y0, x1, y1 = area
@@ -1083,6 +1086,8 @@ def _add_notes(doc, page, group, colors: dict, area: tuple = NOTES_AREA) -> None
              "U: expanded measurement uncertainty (k = 2); undecided: a limit within U of the actual",
              f"Scan: {group.Points} points, alignment RMS {rms}"
              + (f"; {len(group.Warnings)} warning(s) in the report" if len(group.Warnings) else "")]
+    if unplaced:  # said on the sheet, not hidden: some balloons overlap (a forced sheet too small for them)
+        lines.append(f"{unplaced} balloon(s) found no free place on this sheet and may overlap: choose a larger sheet")
     size = 2.6
     step = 5.0 if y >= y1 - 4.0 else 4.2
     for i, line in enumerate(lines):  # TechDraw centres an annotation on X: its width estimated generously
