@@ -10,6 +10,8 @@ picked by a multinomial draw on their (unrolled) areas and positions come from t
 ``numpy.random.Generator``. Work is done in single-face chunks, so per-face constants broadcast (no gathers)
 and 10^7 points stay within memory. Boundary trimming is the tessellation's: along a curved edge a point can
 lie up to the deflection (0.02 mm by default) beyond the true edge, always on the face's own surface.
+``Surfaces`` holds the faces' exact surfaces for the signed distance of any point to the surface of a given face
+(the alignment's point-to-CAD distances: exact, however sparse the samples).
 """
 
 from __future__ import annotations
@@ -28,16 +30,127 @@ CHUNK = 1 << 20
 DEFAULT_SPACING = 0.1
 
 
+_KIND_CODE = {"plane": 0, "cylinder": 1, "sphere": 2, "cone": 3, "torus": 4}
+
+
+@dataclass(frozen=True)
+class Surfaces:
+    """The exact (untrimmed) analytic surface of every face of a nominal, as arrays for vectorised point queries.
+
+    Per face (0-based): ``kind`` code (0 plane, 1 cylinder, 2 sphere, 3 cone, 4 torus, -1 other: no analytic
+    surface), ``axis`` (plane normal / cylinder, cone, torus axis), ``origin`` (plane point / axis point / centre /
+    apex), ``radius`` (cylinder, sphere; torus major), ``minor`` (torus), ``angle`` (cone half angle) and ``sign``
+    (+1 when the natural normal — away from the axis or centre — is outward, as ``NominalFace.params['convex']``)."""
+
+    kind: np.ndarray
+    axis: np.ndarray
+    origin: np.ndarray
+    radius: np.ndarray
+    minor: np.ndarray
+    angle: np.ndarray
+    sign: np.ndarray
+
+    @classmethod
+    def of(cls, nominal: Nominal) -> "Surfaces":
+        n = len(nominal.faces)
+        kind = np.full(n, -1, dtype=np.int8)
+        axis, origin = np.zeros((n, 3)), np.zeros((n, 3))
+        radius, minor, angle, sign = np.zeros(n), np.zeros(n), np.zeros(n), np.ones(n)
+        for i, f in enumerate(nominal.faces):
+            p = f.params
+            try:
+                if f.kind == "plane":
+                    axis[i], origin[i] = p["normal"], p["point"]
+                elif f.kind in ("cylinder", "sphere", "torus"):
+                    origin[i] = p["center"]
+                    axis[i] = p.get("axis", (0.0, 0.0, 1.0))
+                    radius[i] = p["major_radius"] if f.kind == "torus" else p["radius"]
+                    minor[i] = p.get("minor_radius", 0.0)
+                elif f.kind == "cone":
+                    axis[i], origin[i], angle[i] = p["axis"], p["apex"], p["half_angle"]
+                else:
+                    continue
+            except KeyError:  # incomplete parameters: treated as a surface without an analytic form
+                continue
+            norm = float(np.linalg.norm(axis[i]))
+            if not (norm > 0 and np.all(np.isfinite(axis[i])) and np.all(np.isfinite(origin[i]))):
+                continue
+            axis[i] /= norm
+            sign[i] = 1.0 if p.get("convex", True) else -1.0
+            kind[i] = _KIND_CODE[f.kind]
+        return cls(kind, axis, origin, radius, minor, angle, sign)
+
+    def signed_distance(self, x: np.ndarray, face: np.ndarray) -> tuple:
+        """(signed distance (M,), outward unit normal (M,3)) of points ``x`` (M,3) to the exact surface of
+        ``face`` (M,) — positive on the air side; NaN (and a zero normal) where the face has no analytic surface."""
+        x = np.asarray(x, dtype=np.float64)
+        face = np.asarray(face, dtype=np.int64)
+        res = np.full(len(x), np.nan)
+        nrm = np.zeros((len(x), 3))
+        code = self.kind[face]
+        for k in range(5):
+            sel = np.flatnonzero(code == k)
+            if not len(sel):
+                continue
+            f = face[sel]
+            a, o, s = self.axis[f], self.origin[f], self.sign[f]
+            w = x[sel] - o
+            if k == 0:
+                res[sel] = np.einsum("ij,ij->i", w, a)
+                nrm[sel] = a
+                continue
+            if k == 2:
+                rho = np.linalg.norm(w, axis=1)
+                res[sel] = (rho - self.radius[f]) * s
+                nrm[sel] = _unit_rows(w) * s[:, None]
+                continue
+            h = np.einsum("ij,ij->i", w, a)
+            rv = w - h[:, None] * a
+            rho = np.linalg.norm(rv, axis=1)
+            rhat = _unit_rows(rv)
+            if k == 1:
+                res[sel] = (rho - self.radius[f]) * s
+                nrm[sel] = rhat * s[:, None]
+            elif k == 3:
+                ca, sa = np.cos(self.angle[f]), np.sin(self.angle[f])
+                d = rho * ca - h * sa
+                n = ca[:, None] * rhat - sa[:, None] * a
+                behind = rho * sa + h * ca < 0  # the closest point of the (one-sided) cone is its apex
+                if np.any(behind):
+                    d = np.where(behind, np.linalg.norm(w, axis=1) * np.where(d < 0, -1.0, 1.0), d)
+                    n = np.where(behind[:, None], _unit_rows(w) * np.where(d < 0, -1.0, 1.0)[:, None], n)
+                res[sel] = d * s
+                nrm[sel] = n * s[:, None]
+            else:
+                tube = w - self.radius[f][:, None] * rhat
+                dn = np.linalg.norm(tube, axis=1)
+                res[sel] = (dn - self.minor[f]) * s
+                nrm[sel] = _unit_rows(tube) * s[:, None]
+        return res, nrm
+
+
 @dataclass(frozen=True)
 class SurfaceSamples:
-    """Points on the nominal surfaces: ``points`` (N,3), outward unit ``normals`` (N,3), ``face`` (N,) int32 0-based."""
+    """Points on the nominal surfaces: ``points`` (N,3), outward unit ``normals`` (N,3), ``face`` (N,) int32 0-based;
+    ``sample_surface`` also sets ``surfaces`` (the faces' exact surfaces, for exact point-to-CAD distances) and
+    ``spacing`` (the mean spacing √(area/N) in mm)."""
 
     points: np.ndarray
     normals: np.ndarray
     face: np.ndarray
+    surfaces: Optional[Surfaces] = None
+    spacing: float = 0.0
 
     def __len__(self) -> int:
         return len(self.points)
+
+    def every(self, step: int) -> "SurfaceSamples":
+        """Every ``step``-th sample (a coarser, still area-uniform set; spacing × √step)."""
+        step = max(1, int(step))
+        if step == 1:
+            return self
+        return SurfaceSamples(np.ascontiguousarray(self.points[::step]), np.ascontiguousarray(self.normals[::step]),
+                              self.face[::step], self.surfaces, self.spacing * float(np.sqrt(step)))
 
     @cached_property
     def tree(self):
@@ -207,7 +320,10 @@ def sample_surface(nominal: Nominal, spacing: Optional[float] = None, count: Opt
     """Area-uniform random points on the exact faces: mean spacing ``spacing`` mm (density 1/spacing²) or ``count``
     points in total (default spacing 0.1 mm); ``faces`` restricts to 0-based indices or ``FaceN`` names."""
     chunks = list(iter_samples(nominal, spacing=spacing, count=count, rng=rng, faces=faces))
+    surfaces = Surfaces.of(nominal)
     if not chunks:
-        return SurfaceSamples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int32))
+        return SurfaceSamples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int32), surfaces, 0.0)
+    face = np.concatenate([c.face for c in chunks])
+    area = float(sum(nominal.faces[i].area for i in np.unique(face)))
     return SurfaceSamples(np.concatenate([c.points for c in chunks]), np.concatenate([c.normals for c in chunks]),
-                          np.concatenate([c.face for c in chunks]))
+                          face, surfaces, float(np.sqrt(area / len(face))) if area > 0 else 0.0)

@@ -8,7 +8,9 @@ same angle. Each candidate is snapped onto the faces it matches (weighted Kabsch
 the nominal normal, so drafted faces vote right) and cylinder axis positions, at the clusters' centroids. A pose scores the share of clustered points that land on a nominal face of the same type,
 orientation and offset/radius, with the toleranced faces counting double (near-symmetric parts keep the pose
 that explains what is measured). Fine: robust point-to-plane ICP (Tukey loss, shrinking correspondence
-distance; open3d's algorithm, in numpy: ``icp_point_to_plane``) against dense samples of the nominal faces,
+distance; open3d's algorithm, in numpy: ``icp_point_to_plane``) against samples of the nominal faces, its
+residuals the exact distances to the faces' analytic surfaces (``surface_residuals``: the samples only say which
+face a point is near — on a large part they lie millimetres apart) and each step kept within its window,
 run on the best coarse poses; the pose leaving fewest points off the CAD once a smooth warp is removed wins,
 (a winner leaving > 1 % off gets a translation multi-start first: a thin wall's two sides segmented as one
 plane put the vote between them), then the best Tukey score at the noise σ̂ (never the segmentation's σ, which outliers inflate), then the
@@ -260,6 +262,32 @@ def axisymmetric_rotations(scan_feats: list, nom_feats: list, scan_axis: np.ndar
     return out
 
 
+def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """All dot products of the rows of ``a`` (m,3) with those of ``b`` (k,3): (m,k), summed x+y+z as ``a @ b``."""
+    return a[:, None, 0] * b[None, :, 0] + a[:, None, 1] * b[None, :, 1] + a[:, None, 2] * b[None, :, 2]
+
+
+@dataclass(frozen=True)
+class _Table:
+    """A feature list as arrays (the pose search compares every scan feature with every nominal one, for every
+    candidate rotation: vectorised, not a Python double loop)."""
+
+    plane: np.ndarray      # (m,) bool
+    direction: np.ndarray  # (m,3)
+    point: np.ndarray      # (m,3)
+    radius: np.ndarray     # (m,)
+    weight: np.ndarray     # (m,)
+
+    @classmethod
+    def of(cls, feats: list) -> "_Table":
+        m = len(feats)
+        return cls(np.array([f.kind == "plane" for f in feats], dtype=bool).reshape(m),
+                   np.array([f.direction for f in feats], dtype=float).reshape(m, 3),
+                   np.array([f.point for f in feats], dtype=float).reshape(m, 3),
+                   np.array([f.radius for f in feats], dtype=float).reshape(m),
+                   np.array([f.weight for f in feats], dtype=float).reshape(m))
+
+
 def snap_rotation(R: np.ndarray, scan_feats: list, nom_feats: list, max_deg: float = 4.0,
                   rounds: int = 3) -> np.ndarray:
     """Refine a candidate rotation on the features themselves: each scan plane normal / cylinder axis, turned
@@ -269,24 +297,21 @@ def snap_rotation(R: np.ndarray, scan_feats: list, nom_feats: list, max_deg: flo
     vote off by millimetres); the rotation fitted to all matched faces does not. Unchanged when the pairs do
     not span two directions."""
     cos_max = np.cos(np.radians(max_deg))
+    S, N = _Table.of(scan_feats), _Table.of(nom_feats)
+    same = S.plane[:, None] == N.plane[None, :]
     for _ in range(rounds):
-        a, b, w = [], [], []
-        for s in scan_feats:
-            d = R @ s.direction
-            best, bdot = None, cos_max
-            for n in nom_feats:
-                if n.kind != s.kind:
-                    continue
-                c = abs(float(d @ n.direction))
-                if c >= bdot:
-                    best, bdot = n, c
-            if best is not None:
-                a.append(s.direction)
-                b.append(best.direction * np.sign(float(d @ best.direction)))
-                w.append(s.weight)
-        if len(a) < 2:
+        D = S.direction @ R.T
+        dots = _dots(D, N.direction)
+        c = np.where(same, np.abs(dots), -1.0)
+        # the last nominal feature of the largest |cos| (≥ cos_max) is the scan feature's partner
+        last = c.shape[1] - 1 - np.argmax(c[:, ::-1], axis=1) if c.size else np.zeros(len(D), dtype=int)
+        rows = np.arange(len(D))
+        hit = c[rows, last] >= cos_max if c.size else np.zeros(len(D), dtype=bool)
+        if hit.sum() < 2:
             return R
-        a, b, w = np.asarray(a), np.asarray(b), np.asarray(w)
+        a = S.direction[hit]
+        b = N.direction[last[hit]] * np.sign(dots[rows[hit], last[hit]])[:, None]
+        w = S.weight[hit]
         H = (b * w[:, None]).T @ a
         sv = np.linalg.svd(H, compute_uv=False)
         if sv[1] < 1e-3 * sv[0]:  # all pairs parallel: the turn about them is not determined
@@ -306,35 +331,33 @@ def _same_orientation(a: _Feature, b: _Feature, cos_tol: float) -> bool:
 def _vote_translation(R: np.ndarray, scan_feats: list, nom_feats: list, frame: np.ndarray, tol: float,
                       cos_tol: float) -> np.ndarray:
     """Translation voted per frame axis from plane offsets and cylinder axis positions."""
-    moved = [_Feature(f.kind, R @ f.direction, R @ f.point, f.radius, f.weight) for f in scan_feats]
+    S, N = _Table.of(scan_feats), _Table.of(nom_feats)
+    sd, sp = S.direction @ R.T, S.point @ R.T
+    same = (S.plane[:, None] == N.plane[None, :]) & (np.abs(_dots(sd, N.direction)) >= cos_tol)
+    near_radius = np.abs(S.radius[:, None] - N.radius[None, :]) <= np.maximum(tol, 0.1 * N.radius)[None, :]
     t = np.zeros(3)
     for e in frame:
-        cand, pairs = [], []
-        for s in moved:
-            for n in nom_feats:
-                if not _same_orientation(s, n, cos_tol):
-                    continue
-                # the shift along e that puts the scan feature on the nominal one: along the nominal normal
-                # (a drafted face's points are far apart along the face: e·Δp would be off by tan(draft)·Δ)
-                if s.kind == "plane" and abs(float(n.direction @ e)) >= cos_tol:
-                    pairs.append((s, n))
-                    cand.append(float(n.direction @ (n.point - s.point)) / float(n.direction @ e))
-                elif s.kind == "cylinder" and abs(float(n.direction @ e)) < 0.05 and \
-                        abs(s.radius - n.radius) <= max(tol, 0.1 * n.radius):
-                    off = n.point - s.point
-                    off = off - (off @ n.direction) * n.direction
-                    pairs.append((s, n))
-                    cand.append(float(e @ off))
-        if not cand:
+        ne = N.direction @ e
+        # the shift along e that puts the scan feature on the nominal one: along the nominal normal
+        # (a drafted face's points are far apart along the face: e·Δp would be off by tan(draft)·Δ)
+        plane_pair = same & S.plane[:, None] & (np.abs(ne) >= cos_tol)[None, :]
+        cyl_pair = same & ~S.plane[:, None] & (np.abs(ne) < 0.05)[None, :] & near_radius
+        si, ni = np.nonzero(plane_pair | cyl_pair)  # row-major: scan feature by scan feature
+        if not len(si):
             continue
-        cand = np.asarray(cand)
-        owner = np.array([id(s) for s, _ in pairs])
-        weight = np.array([s.weight for s, _ in pairs])
+        delta = N.point[ni] - sp[si]
+        nd = N.direction[ni]
+        along = np.sum(nd * delta, axis=1)
+        is_plane = S.plane[si]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            plane_cand = along / ne[ni]
+        cyl_cand = (delta - along[:, None] * nd) @ e
+        cand = np.where(is_plane, plane_cand, cyl_cand)
         scores = np.zeros(len(cand))
-        for o in np.unique(owner):  # each scan feature counts once per shift, however many faces it fits
-            mine = owner == o
+        for o in np.unique(si):  # each scan feature counts once per shift, however many faces it fits
+            mine = si == o
             hit = (np.abs(cand[:, None] - cand[mine][None, :]) <= tol).any(axis=1)
-            scores += weight[mine][0] * hit
+            scores += S.weight[o] * hit
         t += cand[int(np.argmax(scores))] * e
     return t
 
@@ -342,24 +365,20 @@ def _vote_translation(R: np.ndarray, scan_feats: list, nom_feats: list, frame: n
 def pose_score(R: np.ndarray, t: np.ndarray, scan_feats: list, nom_feats: list, tol: float, cos_tol: float,
                toleranced: set) -> float:
     """Share of clustered points on a matching nominal face (toleranced faces weigh double)."""
-    total = sum(f.weight for f in scan_feats) or 1.0
-    got = 0.0
-    for s in scan_feats:
-        d, p = R @ s.direction, R @ s.point + t
-        best = 0.0
-        for n in nom_feats:
-            if s.kind != n.kind or abs(float(d @ n.direction)) < cos_tol:
-                continue
-            if s.kind == "plane":
-                ok = abs(float(n.direction @ (p - n.point))) <= tol
-            else:
-                off = p - n.point
-                off = off - (off @ n.direction) * n.direction
-                ok = np.linalg.norm(off) <= tol and abs(s.radius - n.radius) <= max(tol, 0.05 * n.radius)
-            if ok:
-                best = max(best, 2.0 if n.name in toleranced else 1.0)
-        got += s.weight * best
-    return got / total
+    S, N = _Table.of(scan_feats), _Table.of(nom_feats)
+    total = float(S.weight.sum()) or 1.0
+    d, p = S.direction @ R.T, S.point @ R.T + t
+    same = (S.plane[:, None] == N.plane[None, :]) & (np.abs(_dots(d, N.direction)) >= cos_tol)
+    off = p[:, None, :] - N.point[None, :, :]                                   # (m,k,3)
+    along = np.sum(off * N.direction[None, :, :], axis=2)                         # (m,k)
+    plane_ok = np.abs(along) <= tol
+    radial = np.linalg.norm(off - along[..., None] * N.direction[None, :, :], axis=2)
+    cyl_ok = (radial <= tol) & (np.abs(S.radius[:, None] - N.radius[None, :])
+                                <= np.maximum(tol, 0.05 * N.radius)[None, :])
+    ok = same & np.where(S.plane[:, None], plane_ok, cyl_ok)
+    value = np.array([2.0 if f.name in toleranced else 1.0 for f in nom_feats]).reshape(len(nom_feats))
+    best = np.where(ok, value[None, :], 0.0).max(axis=1, initial=0.0)
+    return float(np.sum(S.weight * best)) / total
 
 
 def _rodrigues(w: np.ndarray) -> np.ndarray:
@@ -370,37 +389,114 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
     return _about(w / theta, theta)
 
 
+TANGENT_REACH = 2.5  # × the samples' mean spacing: how far along the surface a point may lie from its nearest
+#                     samples (random samples of density 1/s² leave no point farther than 2.5 s: P = e^(−6.25π) ≈ 3·10⁻⁹)
+NEAREST = 4  # samples (hence candidate faces) looked at per point for its exact distance to the CAD
+
+
+def surface_residuals(moved: np.ndarray, target: SurfaceSamples, reach: float | None = None, k: int = NEAREST) -> tuple:
+    """Exact point-to-CAD residuals of points already in CAD coordinates: ``(res, dist, normal, exact)``.
+
+    The ``k`` nearest samples within ``reach`` (default ``TANGENT_REACH`` × the samples' spacing; Euclidean)
+    name the candidate faces; each point's residual is its signed distance to the *exact* surface of the candidate
+    face it lies closest to (``Surfaces.signed_distance``), with that surface's outward normal there — not to the
+    tangent plane of the nearest sample, which errs by h²/2R on a face of radius R (h: up to the sample
+    spacing, millimetres on a large part) and leaves points between sparse samples "far from the CAD". A face
+    without analytic surface (B-spline) falls back to the sample's tangent plane (``exact`` False there). Points
+    with no sample within ``reach`` get ``res`` = inf. ``dist``: the distance to the nearest sample."""
+    n = len(moved)
+    spacing = target.spacing or (sample_spacing(target) / 0.47)  # median NN distance of random samples ≈ 0.47 s
+    reach = TANGENT_REACH * spacing if reach is None else float(reach)
+    k = max(1, min(int(k), len(target)))
+    d, idx = target.tree.query(moved, k=k, distance_upper_bound=reach, workers=-1)
+    d, idx = d.reshape(n, k), idx.reshape(n, k)
+    found = np.isfinite(d)
+    safe = np.where(found, idx, 0)
+    q, qn = target.points[safe], target.normals[safe]
+    plane_res = np.einsum("ijk,ijk->ij", moved[:, None, :] - q, qn)
+    res, nrm, exact = plane_res, qn, np.zeros((n, k), dtype=bool)
+    if target.surfaces is not None:
+        er, en = target.surfaces.signed_distance(np.repeat(moved, k, axis=0), target.face[safe].reshape(-1))
+        er, en = er.reshape(n, k), en.reshape(n, k, 3)
+        exact = np.isfinite(er)
+        res = np.where(exact, er, plane_res)
+        nrm = np.where(exact[..., None], en, qn)
+    score = np.where(found, np.abs(res), np.inf)
+    best = np.argmin(score, axis=1)
+    rows = np.arange(n)
+    out = np.where(found[rows, best], res[rows, best], np.inf)
+    return out, d[:, 0], nrm[rows, best], exact[rows, best] & found[rows, best]
+
+
 def icp_point_to_plane(source: np.ndarray, target: SurfaceSamples, init: np.ndarray, distances: tuple,
-                       max_iteration: int = 30, relative: float = 1e-7) -> np.ndarray:
+                       max_iteration: int = 30, relative: float = 1e-7, exact: bool = False) -> np.ndarray:
     """Robust point-to-plane ICP: for each correspondence distance in turn, Gauss–Newton steps on the
     Tukey-weighted residuals (p − q)·n of nearest-sample pairs within that distance (Tukey's k = the
     distance), linearised in a small rotation ω and translation t: r + (p×n)·ω + n·t. The same algorithm as
     open3d's ``registration_icp`` with ``TukeyLoss`` (checked against it in the tests), in numpy on the
-    samples' k-d tree: deterministic, and no 1 s open3d import on the inspection path."""
+    samples' k-d tree: deterministic, and no 1 s open3d import on the inspection path.
+
+    ``exact``: the residual is the point's distance to the exact surface of the face it lies on
+    (``surface_residuals``: Gauss–Newton on the true point-to-CAD distance, whose gradient is that surface's
+    normal), the correspondences searched within the distance + ``TANGENT_REACH`` sample spacings, so sparse
+    samples of a large part (millimetres apart) neither bias the fit on curved faces nor starve the last, tight
+    window of pairs. Either way a step never moves a point farther than the correspondence window (a trust
+    region: a near-degenerate system — all pairs on one plane — cannot throw the pose 10^17 mm away) and
+    directions the pairs do not constrain are not moved at all."""
     T = np.array(init, dtype=np.float64)
+    source = np.asarray(source, dtype=np.float64)
+    if not len(source) or not np.all(np.isfinite(T)):
+        return T
+    box = np.stack([source.min(axis=0), source.max(axis=0)])  # a step moves no point farther than a corner
+    corners = np.array([[box[(m >> a) & 1, a] for a in range(3)] for m in range(8)])
+    spacing = target.spacing or (sample_spacing(target) / 0.47 if exact else 0.0)
     for dist in distances:
         prev = None
+        window = dist + (TANGENT_REACH * spacing if exact else 0.0)
         for _ in range(max_iteration):
             moved = source @ T[:3, :3].T + T[:3, 3]
-            d, idx = target.tree.query(moved, k=1, distance_upper_bound=dist, workers=-1)
-            ok = np.isfinite(d)
-            if ok.sum() < 6:
-                break
-            p, q, n = moved[ok], target.points[idx[ok]], target.normals[idx[ok]]
-            r = np.einsum("ij,ij->i", p - q, n)
+            if exact:
+                r, dnn, n, _ = surface_residuals(moved, target, reach=window)
+                ok = np.isfinite(r) & (np.abs(r) <= dist)
+                if ok.sum() < 6:
+                    break
+                p, r, n = moved[ok], r[ok], n[ok]
+                fitness = ok.mean()
+            else:
+                d, idx = target.tree.query(moved, k=1, distance_upper_bound=dist, workers=-1)
+                ok = np.isfinite(d)
+                if ok.sum() < 6:
+                    break
+                p, q, n = moved[ok], target.points[idx[ok]], target.normals[idx[ok]]
+                r = np.einsum("ij,ij->i", p - q, n)
+                fitness = ok.mean()
             w = np.clip(1.0 - (r / dist) ** 2, 0.0, None) ** 2
             a = np.hstack([np.cross(p, n), n])
             aw = a * w[:, None]
-            try:
-                x = -np.linalg.solve(aw.T @ a, aw.T @ r)
-            except np.linalg.LinAlgError:
+            h = aw.T @ a
+            g = aw.T @ r
+            if not (np.all(np.isfinite(h)) and np.all(np.isfinite(g))) or w.sum() <= 0:
                 break
-            if not np.all(np.isfinite(x)) or w.sum() <= 0:  # degenerate: keep the last finite transform
+            try:
+                x = -np.linalg.solve(h, g)
+            except np.linalg.LinAlgError:
+                x = np.full(6, np.nan)
+            if not np.all(np.isfinite(x)) or np.abs(h @ x + g).max() > 1e-6 * max(np.abs(g).max(), 1e-300) + 1e-12:
+                # (near) singular: the pseudo-inverse moves only along what the pairs constrain
+                lam, vec = np.linalg.eigh(h)
+                keep = lam > 1e-9 * max(lam.max(), 1e-300)
+                x = -(vec[:, keep] @ ((vec[:, keep].T @ g) / lam[keep])) if keep.any() else np.zeros(6)
+            if not np.all(np.isfinite(x)):  # degenerate: keep the last finite transform
                 break
             step = np.eye(4)
             step[:3, :3], step[:3, 3] = _rodrigues(x[:3]), x[3:]
+            c = corners @ T[:3, :3].T + T[:3, 3]
+            motion = float(np.linalg.norm(c @ step[:3, :3].T + step[:3, 3] - c, axis=1).max())
+            if motion > 2 * window:  # beyond the window the linearisation means nothing: scale the step down
+                x = x * (2 * window / motion)
+                step[:3, :3], step[:3, 3] = _rodrigues(x[:3]), x[3:]
             T = step @ T
-            fitness, rmse = ok.mean(), float(np.sqrt(np.mean(r ** 2)))
+            rmse = float(np.sqrt(np.mean(r ** 2)))
             if prev is not None and abs(fitness - prev[0]) <= relative * max(prev[0], 1e-300) \
                     and abs(rmse - prev[1]) <= relative * max(prev[1], 1e-300):
                 break
@@ -409,8 +505,13 @@ def icp_point_to_plane(source: np.ndarray, target: SurfaceSamples, init: np.ndar
 
 
 def residuals(points: np.ndarray, target: SurfaceSamples, T: np.ndarray) -> tuple:
-    """Point-to-plane residuals of transformed points against their nearest nominal sample, and that distance."""
+    """Residuals of transformed points against the CAD and the distance to the nearest nominal sample: exact
+    (``surface_residuals``) where the samples carry their faces' surfaces, else point-to-plane against the nearest
+    sample."""
     moved = points @ T[:3, :3].T + T[:3, 3]
+    if target.surfaces is not None:
+        res, dist, _, _ = surface_residuals(moved, target)
+        return res, dist
     dist, idx = target.tree.query(moved, k=1, workers=-1)
     return np.einsum("ij,ij->i", moved - target.points[idx], target.normals[idx]), dist
 
@@ -503,24 +604,32 @@ def pose_quality(points: np.ndarray, samples: SurfaceSamples, T: np.ndarray, sig
                  reach: float = 0.6, degree: int = SMOOTH_DEGREE, rounds: int = 8) -> PoseQuality:
     """Judge a pose by the smoothness of its residuals (``PoseQuality``).
 
-    The signed residual r of a point to its nearest nominal sample (normal n) is modelled as n·u(x) + noise,
+    The signed residual r of a point to the CAD (its exact distance to the surface of the face it lies on,
+    ``surface_residuals``; normal n) is modelled as n·u(x) + noise,
     u a smooth displacement field of the part (a polynomial of ``degree`` in the normalised CAD coordinates,
     per component: rigid motion is degree 1, a bow or twist degree 2), fitted by Tukey IRLS on the points
     within ``reach`` of the CAD. A warped good part leaves large but smooth residuals: the field explains
     them and leaves ~σ̂. A wrong pose or another part leaves large residuals no smooth field explains."""
     sigma = max(float(sigma), SIGMA_FLOOR)
-    res, dist = residuals(points, samples, T)
     moved = points @ T[:3, :3].T + T[:3, 3]
-    _, idx = samples.tree.query(moved, k=1, workers=-1)
-    # Where the samples are coarse (a 300 mm part is sampled every ~1 mm) the distance to the nearest sample is
-    # mostly tangential, and the residual to that sample's tangent plane errs by up to ~h²/(2R) on a curved face
-    # of radius R (h the spacing): only points clearly beyond both are off the CAD.
-    spacing = sample_spacing(samples)
-    near = (dist <= max(reach, 2.5 * spacing)) & (np.abs(res) <= reach)
-    off_limit = max(OFF_CAD_SIGMAS * sigma, OFF_CAD_MIN, 0.5 * spacing)
+    # exact distances to the faces' surfaces (``surface_residuals``): sparse samples of a large part (one every
+    # ~2.5 mm on an 800 mm plate) neither leave points between them "off the CAD" nor err by h²/2R on curved
+    # faces. Only where a face has no analytic surface (B-spline) is the residual the nearest sample's tangent
+    # plane's, and there only points clearly beyond that error (half the sample spacing) are off the CAD.
+    if samples.surfaces is not None:
+        res, dist, nrm_all, exact = surface_residuals(moved, samples)
+    else:
+        dist, idx = samples.tree.query(moved, k=1, workers=-1)
+        res = np.einsum("ij,ij->i", moved - samples.points[idx], samples.normals[idx])
+        nrm_all, exact = samples.normals[idx], np.zeros(len(moved), dtype=bool)
+        res = np.where(dist <= max(reach, 2.5 * sample_spacing(samples)), res, np.inf)
+    near = np.isfinite(res) & (np.abs(res) <= reach)
+    off_limit = np.full(len(points), max(OFF_CAD_SIGMAS * sigma, OFF_CAD_MIN))
+    if not exact.all():
+        off_limit[~exact] = max(off_limit[0], 0.5 * sample_spacing(samples))
     if near.sum() < 50:
         return PoseQuality(sigma, float("inf"), 0.0, float("inf"), 0.0, 1.0)
-    x, r, nrm = moved[near], res[near], samples.normals[idx[near]]
+    x, r, nrm = moved[near], res[near], nrm_all[near]
     lo, hi = x.min(axis=0), x.max(axis=0)
     u = (x - (lo + hi) / 2) / np.maximum((hi - lo) / 2, 1e-9)
     phi = _monomials(u, degree)
@@ -546,7 +655,7 @@ def pose_quality(points: np.ndarray, samples: SurfaceSamples, T: np.ndarray, sig
     explained = float(ok.sum()) / len(points)
     # off the CAD: beyond the reach, or farther than OFF_CAD_SIGMAS·σ̂ (≥ OFF_CAD_MIN) from it once the smooth
     # field is removed — real surfaces where the CAD has none, not the noise's tail
-    off = float(len(points) - np.count_nonzero(np.abs(e) <= off_limit)) / len(points)
+    off = float(len(points) - np.count_nonzero(np.abs(e) <= off_limit[near])) / len(points)
     smooth = float(np.percentile(np.abs(field_r[ok]), 99.5)) if ok.any() else 0.0
     rms = float(np.sqrt(np.mean(r ** 2)))
     return PoseQuality(sigma, rms, smooth, resid_sigma, explained, off)
@@ -593,8 +702,9 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
     sigma = float(sigma)
     inlier = max(3.0 * min(sigma, float(segmentation.sigma)), 0.01)
     step = max(1, len(samples) // 60_000)  # point-to-plane ICP needs normals, not density
-    coarse = SurfaceSamples(np.ascontiguousarray(samples.points[::step]), np.ascontiguousarray(samples.normals[::step]),
-                            samples.face[::step])
+    coarse = samples.every(step)
+    if not coarse.spacing:
+        coarse = SurfaceSamples(coarse.points, coarse.normals, coarse.face, coarse.surfaces, spacing * np.sqrt(step))
     coarse_spacing = spacing * np.sqrt(step)
     quick = source[:: max(1, len(source) // 5000)]  # candidates are told apart on 5 000 points
 
@@ -605,7 +715,7 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         if not np.all(np.isfinite(T)):
             return 0.0, float("inf"), 0.0
         res, dist = residuals(pts, samples, T)
-        ok = (np.abs(res) <= inlier) & (dist <= 3 * spacing + inlier)
+        ok = (np.abs(res) <= inlier) & (dist <= max(3, TANGENT_REACH) * spacing + inlier)
         tukey = float(np.mean(np.where(ok, (1.0 - (res / inlier) ** 2) ** 2, 0.0)))
         return float(ok.mean()), (float(np.sqrt(np.mean(res[ok] ** 2))) if ok.any() else float("inf")), tukey
 
@@ -624,7 +734,7 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
                 for sgn in (1.0, -1.0):
                     init = cur[3].copy()
                     init[:3, 3] += sgn * k * 2 * tol * e
-                    T = icp_point_to_plane(quick, coarse, init, (tol, 0.1))
+                    T = icp_point_to_plane(quick, coarse, init, (tol, 0.1), exact=True)
                     if not np.all(np.isfinite(T)):
                         continue
                     off = pose_quality(quick, samples, T, sigma).off_cad
@@ -643,7 +753,7 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         seen.append((R, t))
         init = np.eye(4)
         init[:3, :3], init[:3, 3] = R, t
-        T = icp_point_to_plane(quick, coarse, init, (3 * tol, tol, 0.1))
+        T = icp_point_to_plane(quick, coarse, init, (3 * tol, tol, 0.1), exact=True)
         if not np.all(np.isfinite(T)):
             continue
         fitness, rms, tukey = evaluate(T, quick)
@@ -664,10 +774,14 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         # the runner-up is the best *other* pose: candidates the ICP took to the winner's pose are one pose
         others = [r for r in results[1:] if np.abs(r[3][:3, :3] - best_T[:3, :3]).max() > 1e-2
                   or np.linalg.norm(r[3][:3, 3] - best_T[:3, 3]) > tol]
-        refined = icp_point_to_plane(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)))
-        if np.all(np.isfinite(refined)):
+        refined = icp_point_to_plane(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)), exact=True)
+        before = evaluate(best[3], source)
+        after = evaluate(refined, source) if np.all(np.isfinite(refined)) else (0.0, float("inf"), 0.0)
+        # the refinement is kept unless it explains clearly fewer points (it never trades a good pose for a worse one)
+        if after[0] >= before[0] - 0.01:
             best[3] = refined
-        best[0], best[4], best[5] = evaluate(best[3], source)
+            before = after
+        best[0], best[4], best[5] = before
         best[1] = -best[4]
     if not results:
         raise InspectionError("no pose of the scan matches the CAD: is it a scan of this part?")
