@@ -141,6 +141,31 @@ def test_curved_kinds_are_projected_exactly():
     assert np.all(np.einsum("ij,ij->i", c.normals[:, :2], c.points[:, :2]) > 0)
 
 
+@pytest.mark.parametrize("name", ["latching_lever", "flange", "draft_box"])
+def test_surfaces_give_the_exact_signed_distance(name, part_nominal):
+    """``SurfaceSamples.surfaces``: the signed distance of any point to a face's exact surface (what the alignment
+    measures the scan against), checked against this file's own distances: 0 on the samples, +δ / −δ off them
+    along the outward normal, and |distance| of random points near the part; ``spacing`` is √(area/N)."""
+    nominal = part_nominal(name)
+    s = sample_surface(nominal, spacing=0.3, rng=np.random.default_rng(2))
+    assert s.spacing == pytest.approx(math.sqrt(sum(f.area for f in nominal.faces) / len(s)))
+    res, nrm = s.surfaces.signed_distance(s.points, s.face)
+    assert np.abs(res).max() < 1e-9 and np.einsum("ij,ij->i", nrm, s.normals).min() > 1 - 1e-12
+    for delta in (0.05, -0.05):
+        res, _ = s.surfaces.signed_distance(s.points + delta * s.normals, s.face)
+        assert np.abs(res - delta).max() < 1e-9
+    rng = np.random.default_rng(3)
+    x = s.points[:2000] + rng.normal(0, 0.5, (2000, 3))
+    res, _ = s.surfaces.signed_distance(x, s.face[:2000])
+    for i in np.unique(s.face[:2000]):
+        face, mine = nominal.faces[i], s.face[:2000] == i
+        if face.kind in ("plane", "cylinder", "sphere"):
+            assert np.abs(np.abs(res[mine]) - surface_distance(face, x[mine])).max() < 1e-9
+    coarse = s.every(4)
+    assert len(coarse) == len(s.points[::4])
+    assert coarse.spacing == pytest.approx(2 * s.spacing) and coarse.surfaces is s.surfaces
+
+
 def test_bad_arguments_raise_input_error(part_nominal):
     nominal = part_nominal("gauge_block")
     with pytest.raises(InputError, match="spacing"):
