@@ -95,12 +95,11 @@ def test_perfect_part_no_wrong_verdict_from_sizes_sides_info_or_patterns(nist, n
             assert "instances" not in e, ch.id
 
 
-@pytest.mark.xfail(strict=False, reason="#11/#12: the perfect FTC-10 scan is refused by the 3 % off-CAD gate "
-                                      "(3.0 % of its points beyond max(10σ̂, 0.1 mm, spacing/2) of the coarse nominal "
-                                      "samples at a right pose, rms 4.5 µm): the gate needs exact distances")
 def test_location_sides_match_the_cad_where_it_has_a_distance(nist):
     """The two sides the STEP names for a distance are the features the dimension means: the CAD's own
-    distance between them is the dimension's nominal (checked on every part that has located distances)."""
+    distance between them is the dimension's nominal (checked on every part that has located distances).
+    (Was xfail: the perfect FTC-10 scan was refused by the 3 % off-CAD gate — 3.0 % of its points beyond the
+    nearest of the coarse nominal samples at a right pose; the gate now takes exact distances: 0.2 %.)"""
     checked = 0
     for name in ("nist_ftc_06_asme1_ap242-e1.stp", "nist_ftc_10_asme1_ap242-e2.stp"):
         nominal, plan, _, res = nist(name)

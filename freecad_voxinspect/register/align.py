@@ -440,9 +440,9 @@ def icp_point_to_plane(source: np.ndarray, target: SurfaceSamples, init: np.ndar
     (``surface_residuals``: Gauss–Newton on the true point-to-CAD distance, whose gradient is that surface's
     normal), the correspondences searched within the distance + ``TANGENT_REACH`` sample spacings, so sparse
     samples of a large part (millimetres apart) neither bias the fit on curved faces nor starve the last, tight
-    window of pairs. Either way a step never moves a point farther than the correspondence window (a trust
-    region: a near-degenerate system — all pairs on one plane — cannot throw the pose 10^17 mm away) and
-    directions the pairs do not constrain are not moved at all."""
+    window of pairs; a step then never moves a point farther than twice the window (a trust region). Either way
+    directions the pairs do not constrain (a near-singular system — all pairs on one plane, condition 10^21) are
+    not moved at all, so the pose is never thrown 10^17 mm away."""
     T = np.array(init, dtype=np.float64)
     source = np.asarray(source, dtype=np.float64)
     if not len(source) or not np.all(np.isfinite(T)):
@@ -477,24 +477,22 @@ def icp_point_to_plane(source: np.ndarray, target: SurfaceSamples, init: np.ndar
             g = aw.T @ r
             if not (np.all(np.isfinite(h)) and np.all(np.isfinite(g))) or w.sum() <= 0:
                 break
-            try:
+            lam, vec = np.linalg.eigh(h)
+            if lam.min() > 1e-12 * max(lam.max(), 1e-300):
                 x = -np.linalg.solve(h, g)
-            except np.linalg.LinAlgError:
-                x = np.full(6, np.nan)
-            if not np.all(np.isfinite(x)) or np.abs(h @ x + g).max() > 1e-6 * max(np.abs(g).max(), 1e-300) + 1e-12:
-                # (near) singular: the pseudo-inverse moves only along what the pairs constrain
-                lam, vec = np.linalg.eigh(h)
-                keep = lam > 1e-9 * max(lam.max(), 1e-300)
+            else:  # (near) singular — e.g. every pair on one plane: move only along what the pairs constrain
+                keep = lam > 1e-12 * max(lam.max(), 1e-300)
                 x = -(vec[:, keep] @ ((vec[:, keep].T @ g) / lam[keep])) if keep.any() else np.zeros(6)
             if not np.all(np.isfinite(x)):  # degenerate: keep the last finite transform
                 break
             step = np.eye(4)
             step[:3, :3], step[:3, 3] = _rodrigues(x[:3]), x[3:]
-            c = corners @ T[:3, :3].T + T[:3, 3]
-            motion = float(np.linalg.norm(c @ step[:3, :3].T + step[:3, 3] - c, axis=1).max())
-            if motion > 2 * window:  # beyond the window the linearisation means nothing: scale the step down
-                x = x * (2 * window / motion)
-                step[:3, :3], step[:3, 3] = _rodrigues(x[:3]), x[3:]
+            if exact:  # beyond twice its window the linearisation means nothing: the step is scaled down
+                c = corners @ T[:3, :3].T + T[:3, 3]
+                motion = float(np.linalg.norm(c @ step[:3, :3].T + step[:3, 3] - c, axis=1).max())
+                if motion > 2 * window:
+                    x = x * (2 * window / motion)
+                    step[:3, :3], step[:3, 3] = _rodrigues(x[:3]), x[3:]
             T = step @ T
             rmse = float(np.sqrt(np.mean(r ** 2)))
             if prev is not None and abs(fitness - prev[0]) <= relative * max(prev[0], 1e-300) \
@@ -753,11 +751,18 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         seen.append((R, t))
         init = np.eye(4)
         init[:3, :3], init[:3, 3] = R, t
-        T = icp_point_to_plane(quick, coarse, init, (3 * tol, tol, 0.1), exact=True)
-        if not np.all(np.isfinite(T)):
+        # both fits from the candidate — exact distances and the nearest samples' tangent planes — and the one
+        # leaving fewer points off the CAD is kept (the exact one needs a start within its window; the plain one
+        # reaches farther on some axisymmetric parts, e.g. nist_ftc_11)
+        tried = []
+        for exact in (True, False):
+            T = icp_point_to_plane(quick, coarse, init, (3 * tol, tol, 0.1), exact=exact)
+            if np.all(np.isfinite(T)):
+                tried.append((pose_quality(quick, samples, T, sigma).off_cad, not exact, T))
+        if not tried:
             continue
+        off, _, T = min(tried, key=lambda x: (x[0], x[1]))
         fitness, rms, tukey = evaluate(T, quick)
-        off = pose_quality(quick, samples, T, sigma).off_cad
         results.append([fitness, -rms, score, T, rms, tukey, off])
     if results:
         # fewest points off the CAD once a smooth warp is removed (a 180° turn of the lever leaves its pins off:
@@ -774,13 +779,16 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         # the runner-up is the best *other* pose: candidates the ICP took to the winner's pose are one pose
         others = [r for r in results[1:] if np.abs(r[3][:3, :3] - best_T[:3, :3]).max() > 1e-2
                   or np.linalg.norm(r[3][:3, 3] - best_T[:3, 3]) > tol]
-        refined = icp_point_to_plane(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)), exact=True)
         before = evaluate(best[3], source)
-        after = evaluate(refined, source) if np.all(np.isfinite(refined)) else (0.0, float("inf"), 0.0)
-        # the refinement is kept unless it explains clearly fewer points (it never trades a good pose for a worse one)
-        if after[0] >= before[0] - 0.01:
-            best[3] = refined
-            before = after
+        # the refinement is kept unless it explains clearly fewer points (it never trades a good pose for a worse
+        # one): the exact fit first, else the plain one
+        for exact in (True, False):
+            refined = icp_point_to_plane(source, coarse, best[3], (0.1, max(0.03, 2 * coarse_spacing)), exact=exact)
+            after = evaluate(refined, source) if np.all(np.isfinite(refined)) else (0.0, float("inf"), 0.0)
+            if after[0] >= before[0] - 0.01:
+                best[3] = refined
+                before = after
+                break
         best[0], best[4], best[5] = before
         best[1] = -best[4]
     if not results:
