@@ -5,8 +5,8 @@ Before: on nist_ctc_01 (800×450×150 mm, 117 faces) the pose search's best cand
 near-singular system) and a wrong pose won, "13 % of the points off the CAD"; and even the TRUE pose left 2.1 %
 of the points "off the CAD" (3.0 % on ftc_10, refused by the 3 % gate) because the distance to the CAD was the
 distance to the nearest of 120 000 random samples — gaps between samples and the tangent-plane error h²/2R on
-curved faces. Now the distances are exact (the faces' analytic surfaces) and the ICP keeps every step within its
-window. Scans are ~2·10^5 points, seeded.
+curved faces. Now the distances are exact (the faces' analytic surfaces) and the ICP never moves along what a
+near-singular system leaves unconstrained (the exact fit also keeps each step within twice its window). Scans are ~2·10^5 points, seeded.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ def test_icp_on_sparse_samples_never_diverges_and_finds_the_pose(ctc01):
     """The ICP of the pose search against 60 000 samples of the 800 mm plate — one every 3.7 mm. A window of
     0.1 mm holds a handful of pairs, sometimes all on one plane (a system of condition 10^21): before, the
     translation then went to ~10^16 mm (1 of these 20 subsets; the pose search's own best candidate on the
-    4·10^5-point scan). Now a step never leaves its window and unconstrained directions do not move; the exact
+    4·10^5-point scan). Now directions the pairs leave unconstrained do not move; the exact
     distances (``exact=True``, the pairs searched within the window + 2.5 sample spacings) find the pose from
     1.5 mm and 0.2° off."""
     from scipy.spatial.transform import Rotation
