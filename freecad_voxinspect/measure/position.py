@@ -85,9 +85,9 @@ def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
 
     Directions: the primary's normal/axis; the secondary's normal/axis orthogonalised (a secondary axis
     parallel to the primary, e.g. a bore in datum plane A, fixes no direction: the tertiary does, else a CAD
-    axis). Origin: least squares over every location the datums fix (a plane its offset, an axis the two
-    coordinates across it); a coordinate no datum fixes keeps the nominal (CAD) value, identically in the
-    measured and the nominal frame."""
+    axis). Origin: each datum, in precedence order, fixes the coordinates the higher-precedence ones left free (a
+    plane its offset, an axis the two coordinates across it); a coordinate no datum fixes keeps the nominal (CAD)
+    value, identically in the measured and the nominal frame."""
     if not datums:
         raise Degenerate("a datum reference frame needs at least one datum")
     feats = [_datum_feature(d, measured) for d in datums[:3]]
@@ -120,15 +120,29 @@ def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
         if np.dot(nominal_dirs[2], d3) < 0:  # the sense from the nominal: noise must not flip it
             d3 = -d3
     rot = np.array([d1, d2, d3])
-    rows, rhs = [], []
+    # locations in precedence order: each datum fixes the DRF axes a higher-precedence datum left free (ISO 5459 /
+    # ASME Y14.5 §7: a tertiary bore parallel to the secondary one fixes the rotation only, not the origin along
+    # the line joining them — averaging the two, 200 mm apart, let a 1 mrad tilt of a short measured bore move the
+    # origin along the primary normal by 0.4 mm)
+    rows, rhs, fixed = [], [], set()
     for kind, direction, pts, _, _ in feats:
         if kind == "plane":  # locates the origin along the DRF axis it defines (the one its normal is closest to)
-            e = rot[int(np.argmax(np.abs(rot @ direction)))]
-            rows.append(e)
-            rhs.append(float(np.mean(pts @ e)))
+            i = int(np.argmax(np.abs(rot @ direction)))
+            if i not in fixed:
+                fixed.add(i)
+                rows.append(rot[i])
+                rhs.append(float(np.mean(pts @ rot[i])))
         else:
-            for e in rot:
-                if abs(np.dot(e, direction)) < 0.999:
+            # a datum axis is simulated in the frame's orientation (the simulator of a secondary bore is
+            # perpendicular to the primary plane): its measured tilt must not carry its centre, found at the
+            # bore's mid-height, to the far plane the origin lies on (a 1.9 mm deep bore tilted 2.5 mrad by the
+            # noise moved a datum D 77 mm away by 0.2 mm)
+            k = int(np.argmax(np.abs(rot @ direction)))
+            if abs(float(rot[k] @ direction)) > 0.99:
+                direction = rot[k]
+            for i, e in enumerate(rot):
+                if abs(np.dot(e, direction)) < 0.999 and i not in fixed:
+                    fixed.add(i)
                     e_perp = unit(e - direction * np.dot(e, direction))
                     rows.append(e_perp)
                     rhs.append(float(pts[0] @ e_perp))

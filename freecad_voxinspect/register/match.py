@@ -127,16 +127,37 @@ MIN_DENSITY_RATIO = 0.2  # … at this share of the scan's typical point density
 COVERAGE_POINTS = 20_000  # the coverage test looks at up to this many of a face's points
 
 
-def face_coverage(face_samples: np.ndarray, pts: np.ndarray, radius: float, expected: float) -> tuple:
-    """(share of a face's nominal samples — its area — with a scan point within ``radius``, the median
-    number of other points within ``radius`` of each point over the ``expected`` number at the scan's typical
-    density). A scanned surface has ~1 (½ along its border); scattered outliers have a few %."""
+DENSITY_K = 8  # the local density of a face's points is taken from the distance to their k-th neighbour
+
+
+def face_coverage(face_samples: np.ndarray, pts: np.ndarray, radius: float, spacing: float) -> tuple:
+    """(share of a face's nominal samples — its area — with a scan point within ``radius``, the median local
+    density of its points over the density of a scan of point spacing ``spacing``). The local density of a
+    point is ``k / (π d_k²)``, d_k the distance to its k-th neighbour (:data:`DENSITY_K`) among the face's
+    points: a scanned surface has ~1 however narrow the face (a 2 mm high hole wall as much as a large plane,
+    as long as it is a few spacings wide), a line of a neighbour's edge points ~0.15, scattered outliers a
+    few %."""
     if len(face_samples) == 0 or len(pts) == 0:
         return 0.0, 0.0
     tree = cKDTree(pts)
     d, _ = tree.query(face_samples, k=1, distance_upper_bound=radius, workers=-1)
-    around = tree.query_ball_point(pts, radius, return_length=True, workers=-1) - 1
-    return float(np.isfinite(d).mean()), float(np.median(around)) / max(expected, 1e-12)
+    coverage = float(np.isfinite(d).mean())
+    if len(pts) <= DENSITY_K:
+        return coverage, 0.0
+    dk, _ = tree.query(pts, k=DENSITY_K + 1, workers=-1)
+    local = DENSITY_K / (np.pi * np.maximum(dk[:, -1], 1e-9) ** 2)
+    return coverage, float(np.median(local)) * max(spacing, 1e-9) ** 2
+
+
+def exact_edge_distances(face: NominalFace, pts: np.ndarray, step: float) -> np.ndarray:
+    """Distance of ``pts`` to the boundary of ``face`` (its tessellation's boundary edges, sampled every
+    ``step``): exact to ~step²/(8·d), unlike the nominal samples' own edge distance, which is only as fine as
+    their spacing (1.7 mm on a large part: a 2 mm high hole wall would lose all its points to a 0.15 mm margin)."""
+    edge = boundary_points(face, step)
+    if len(edge) == 0 or len(pts) == 0:
+        return np.full(len(pts), np.inf)
+    d, _ = cKDTree(edge).query(pts, k=1, workers=-1)
+    return d
 
 
 def scan_spacing_estimate(points: np.ndarray, probe: int = 5000, k: int = 12) -> float:
@@ -163,7 +184,6 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
     spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
     if scan_spacing is None or not np.isfinite(scan_spacing) or scan_spacing <= 0:
         scan_spacing = scan_spacing_estimate(points)
-    typical_density = 1.0 / max(scan_spacing, 1e-6) ** 2
     sample_order = np.argsort(samples.face, kind="stable")
     sample_bounds = np.searchsorted(samples.face[sample_order], np.arange(len(nominal.faces) + 1))
     # a point within ``band`` of its face lies within sqrt(band² + spacing²) of a sample: farther ones match none
@@ -189,7 +209,21 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
         beyond = int(np.count_nonzero(~near))
         cand = cand[near]
         if edge_margin > 0:
-            cand = cand[edge_dist[cand] >= edge_margin]
+            # distance to the boundary measured along the surface: sqrt(3-D distance² − surface distance²), so a
+            # neighbour's point just past the edge (as far from the boundary as from the surface: a plane's
+            # points beside a hole's rim, within the band of the hole's wall) counts as on the edge. The
+            # samples' edge distance ± the gap to the sample bounds the 3-D one (triangle inequality): only the
+            # points it leaves undecided get their exact distance to the face's boundary
+            off = np.abs(d[near]) if d is not None else np.zeros(len(cand))
+            lower = np.sqrt(np.maximum(edge_dist[cand] ** 2 - off ** 2, 0.0))
+            lower[edge_dist[cand] < 0] = 0.0
+            upper = edge_of_sample[nearest[cand]] + dist[cand]
+            unsure = (lower < edge_margin) & (upper >= edge_margin)
+            keep = lower >= edge_margin
+            if unsure.any():
+                exact = exact_edge_distances(face, points[cand[unsure]], min(edge_margin / 3, spacing / 2))
+                keep[unsure] = np.sqrt(np.maximum(exact ** 2 - off[unsure] ** 2, 0.0)) >= edge_margin
+            cand = cand[keep]
         # coverage of the face's interior (beyond the edge margin, where the neighbours' edge points are gone)
         own = sample_order[sample_bounds[i]:sample_bounds[i + 1]]
         inner = own[edge_of_sample[own] >= edge_margin] if edge_margin > 0 else own
@@ -199,7 +233,7 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
             stride = max(1, len(cand) // COVERAGE_POINTS)
             radius = 2.0 * max(spacing, scan_spacing * np.sqrt(stride))
             coverage, density = face_coverage(samples.points[inner], points[cand[::stride]], radius,
-                                              np.pi * radius ** 2 * typical_density / stride)
+                                              scan_spacing * np.sqrt(stride))
             if coverage < MIN_COVERAGE or density < MIN_DENSITY_RATIO:
                 matches[face.name] = FaceMatch(face.name, np.zeros(0, dtype=np.int64), (), (
                     f"{face.name} not scanned: its {len(cand)} scan points away from its edges cover "
