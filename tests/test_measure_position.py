@@ -214,3 +214,21 @@ def test_two_bores_parallel_to_the_primary_fix_the_frame_not_their_noise():
     h = hole("Face9", rng, [31.9, 20.0, 2.5], [31.9, 20.0, 2.5], 1.23, 5, 600)
     got = position(h, [a, e, b])
     assert got.value < 0.02
+
+
+def test_short_secondary_bore_and_tertiary_bore_do_not_move_a_far_primary_origin():
+    """|D|B|C| of NIST CTC-03: primary plane D at z = 77, secondary and tertiary bores B and C only 1.9 mm deep at
+    the bottom (z ≈ 1), 200 mm apart. B's axis tilted 2.5 mrad (the noise of so short a bore) must not carry its
+    centre 77 mm up to D (the datum simulator of B is perpendicular to D), and the tertiary C fixes the rotation
+    only, not the origin along B→C: a perfect hole on D came out at position 0.3–0.4 mm before."""
+    rng = np.random.default_rng(5)
+    d = plane("Face1", rng, [100, 0, 77], [1, 0, 0], [0, 1, 0], 240, 60, 6000)
+    tilt = axis_rotation([1, 1, 0], np.degrees(0.0025))
+    b = hole("Face5", rng, [0, 0, 0.95], [0, 0, 0.95], 5.56, 1.9, 120, tilt=tilt, axis=(0, 0, -1))
+    c = hole("Face6", rng, [203.2, 0, 0.95], [203.2, 0, 0.95], 5.56, 1.9, 120, tilt=tilt.T, axis=(0, 0, -1))
+    m_frame, n_frame = datum_frame([d, b, c], measured=True), datum_frame([d, b, c], measured=False)
+    # the origin: on D, at B's measured centre (its tilt moves it by 2.5 mrad × ~1 mm, not × 77 mm)
+    assert np.linalg.norm(m_frame.origin - n_frame.origin) < 0.01, (m_frame.origin, n_frame.origin)
+    h = hole("Face9", rng, [60, 10, 77.15], [60, 10, 77.15], 19.05, 1.9, 600, axis=(0, 0, 1))
+    got = position(h, [d, b, c])
+    assert got.value < 0.015, got

@@ -16,7 +16,7 @@ import numpy as np
 
 from freecad_voxinspect.register.align import align as align_scan
 from freecad_voxinspect.register.align import screen_outliers
-from freecad_voxinspect.measure.decide import NOT_MEASURED, SEVERITY, decide_characteristic, worst_verdict
+from freecad_voxinspect.measure.decide import INFO, NOT_MEASURED, SEVERITY, decide_characteristic, worst_verdict
 from freecad_voxinspect.common.errors import InputError, InspectionError, VoxInspectError
 from freecad_voxinspect.common.vocabulary import ALIGN_MODES
 from freecad_voxinspect.register.match import match_faces
@@ -326,6 +326,24 @@ def _datum_feature(label: str, groups: list, nominal: Nominal, feature_points) -
     return FacePoints(label, "plane", {"normal": n, "point": c, "offset": float(n @ c)}, pts), ""
 
 
+def _datum_target_dimension(ch, plan) -> tuple:
+    """(target name, why) when a basic distance that names no measurable pair of features is a size of a datum
+    target area (ASME Y14.5 §7.24: a basic dimension locating or sizing a target on a datum feature — CTC-05's
+    31.75 × 50.8 rectangles C1 and D1, dimensioned on their own face, or from the face beside them), else ('', ''):
+    the target is theoretically exact, nothing on the part to measure; the entry reports the defined size, "info"."""
+    if ch.characteristic != "distance" or not ch.informational:
+        return "", ""
+    faces = set(ch.features) | {f for side in (ch.sides or ()) for f in side}
+    for d in getattr(plan, "datums", ()):
+        for t in d.targets:
+            on = faces & set(t.features or d.features)
+            if on and any(abs(s - ch.nominal) <= 1e-3 for s in t.size):
+                size = " × ".join(f"{s:g}" for s in t.size)
+                return t.name, (f"defines datum target {t.name} ({t.kind} {size} mm on {', '.join(sorted(on))}): a "
+                                "theoretically exact size of the target area, nothing on the part to measure")
+    return "", ""
+
+
 def _badness(ch, value: float, lo: float, hi: float) -> float:
     """How far a value is from the middle of its tolerance (larger = worse), to pick the worst instance."""
     if ch.is_geometric:
@@ -411,7 +429,12 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
         if instances and len(instances) > 1 and ch.characteristic == "position" and material and material.get("tier"):
             instances = [[g for inst in instances for g in inst]]  # a composite tier evaluates the whole pattern
         if not instances:
-            entry["reason"] = why
+            target, target_why = _datum_target_dimension(ch, plan)
+            if target:
+                entry.update(value=ch.nominal, uncertainty=0.0, verdict=INFO, reason=target_why,
+                             methods={"datum_target": target})
+            else:
+                entry["reason"] = why
             out.append(entry)
             continue
         lo_d = None if ch.is_geometric else _finite_or_none(lo)

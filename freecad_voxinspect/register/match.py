@@ -149,6 +149,20 @@ def face_coverage(face_samples: np.ndarray, pts: np.ndarray, radius: float, spac
     return coverage, float(np.median(local)) * max(spacing, 1e-9) ** 2
 
 
+def inner_area(face: NominalFace, margin: float) -> float:
+    """The face's area farther than ``margin`` from its boundary (area − boundary length × margin, at least a
+    tenth of the area)."""
+    tris = np.asarray(face.triangles, dtype=np.int64)
+    if len(tris) == 0 or margin <= 0:
+        return max(float(face.area), 1e-9)
+    edges = np.sort(np.vstack([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    border = uniq[counts == 1]
+    v = np.asarray(face.vertices, float)
+    length = float(np.linalg.norm(v[border[:, 1]] - v[border[:, 0]], axis=1).sum())
+    return max(float(face.area) - length * margin, 0.1 * float(face.area), 1e-9)
+
+
 def exact_edge_distances(face: NominalFace, pts: np.ndarray, step: float) -> np.ndarray:
     """Distance of ``pts`` to the boundary of ``face`` (its tessellation's boundary edges, sampled every
     ``step``): exact to ~step²/(8·d), unlike the nominal samples' own edge distance, which is only as fine as
@@ -234,6 +248,9 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
             radius = 2.0 * max(spacing, scan_spacing * np.sqrt(stride))
             coverage, density = face_coverage(samples.points[inner], points[cand[::stride]], radius,
                                               scan_spacing * np.sqrt(stride))
+            # a face only one or two spacings wide (a 1.9 mm bore wall scanned every 0.9 mm) is a line to the
+            # k-NN density: there its count of points over its area beyond the margin says it is scanned
+            density = max(density, len(cand) * scan_spacing ** 2 / inner_area(face, edge_margin))
             if coverage < MIN_COVERAGE or density < MIN_DENSITY_RATIO:
                 matches[face.name] = FaceMatch(face.name, np.zeros(0, dtype=np.int64), (), (
                     f"{face.name} not scanned: its {len(cand)} scan points away from its edges cover "
