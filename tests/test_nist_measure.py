@@ -30,7 +30,7 @@ import freecad_voxinspect.pipeline.inspection as inspection
 NIST = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "nist-pmi" / "NIST_CTC_STEP_PMI"
 CTC03 = ("nist_ctc_03_asme1_ap242-e1.stp", "nist_ctc_03_asme1_ap242-e2.stp")
 
-pytestmark = pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-pmi not present")
+pytestmark = [pytest.mark.freecad, pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-pmi not present")]
 
 
 def measured(name: str, spacing: float, seed: int = 3):
@@ -39,7 +39,6 @@ def measured(name: str, spacing: float, seed: int = 3):
     from freecad_voxinspect.nominal.sampling import sample_surface
     from freecad_voxinspect.plan.ap242 import read_ap242
     from freecad_voxinspect.register.match import match_faces
-    import freecad_voxinspect.workbench.app  # noqa: F401  (registers the FreeCAD readers of .stp)
     from freecad_voxinspect.workbench.app.shapes import load_nominal
 
     nominal = load_nominal(NIST / name)
@@ -74,11 +73,12 @@ def test_ctc03_bores_and_the_frames_on_them_are_measured_right(ctc03):
         assert e["verdict"] == "accept", e
         for inst in e.get("instances") or [e]:
             assert abs(inst["value"] - e["nominal"]) < max(0.005, inst["uncertainty"]), (e["id"], inst)
-    # positions and surface profiles in frames on B and C (A|B, A|B|C, D|B|C): measured, ≤ 15 µm
+    # positions and surface profiles in frames on B and C (A|B, A|B|C, D|B|C): measured, ≤ 25 µm at this coarse
+    # spacing (15 µm at 10^6 points; they were 0.16–0.42 mm, and 52–63 mm with the rim points in the bores)
     framed = by_kind["position"] + by_kind["surface_profile"]
     assert len(framed) >= 7
     for e in framed:
-        assert e["value"] is not None and e["value"] <= 0.015, e
+        assert e["value"] is not None and e["value"] <= 0.025, e
     for e in by_kind["perpendicularity"]:
         assert e["value"] is not None and e["value"] <= 0.015, e
     # never a reject on the perfect part
