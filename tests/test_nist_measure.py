@@ -4,7 +4,7 @@ measured exactly as ``inspection.inspect`` does (``match_faces``, ``widen_clippe
 part every characteristic is measured, none rejected, sizes within a few µm, geometric values ≤ 15 µm, basic
 dimensions "info".
 
-Regressions covered (CTC-03, both AP242 editions):
+Regressions covered (CTC-03, both AP242 editions; FTC-06):
 
 * its bores are 1.9 mm deep; the nominal samples of so large a part are 1.7 mm apart, and the match decided the
   0.15 mm edge margin and the point density of a face from them: every bore (datum B and C among them) was "not
@@ -96,3 +96,17 @@ def test_ctc05_datum_target_sizes_are_info():
         assert abs(e["value"] - size) < 1e-9 and "datum target" in e["reason"], e
     # a measurable distance is still measured (D2: 127 ± 0.2032 between the two sides the STEP names)
     assert got["D2"]["verdict"] == "accept", got["D2"]
+
+
+def test_ftc06_spheres_and_cones_are_matched():
+    """FTC-06's Ø31.75 spherical ends, R12.7 socket and the cones of datums G and H: the match banded spheres and
+    cones by the distance to their nearest nominal sample (1.5 mm apart), so 90 % of their points fell out and
+    they were "not scanned" (D3, D11, T6, T9–T12 not measured). Now measured, right, and ≤ 15 µm."""
+    plan, got = measured("nist_ftc_06_asme1_ap242-e1.stp", 1.1)
+    for cid in ("D3", "D11", "T6", "T9", "T10", "T11", "T12"):
+        e = got[cid]
+        assert e["verdict"] == ("info" if plan.characteristic(cid).informational else "accept"), (cid, e["reason"])
+    assert abs(got["D3"]["value"] - 31.75) < 0.005 and abs(got["D11"]["value"] - 12.7) < 0.005
+    assert all(got[c]["value"] <= 0.015 for c in ("T6", "T9", "T10", "T11", "T12")), \
+        {c: got[c]["value"] for c in ("T6", "T9", "T10", "T11", "T12")}
+    assert not [k for k, e in got.items() if e["verdict"] == "reject"]

@@ -42,7 +42,8 @@ class FaceMatch:
 
 
 def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
-    """Signed distance to the face's exact surface (outward positive) for planes and cylinders, else None."""
+    """Signed distance to the face's exact surface (outward positive) for planes, cylinders, spheres and cones,
+    else None."""
     if face.kind == "plane":
         n = np.asarray(face.params["normal"], float)
         return (pts - np.asarray(face.params["point"], float)) @ n
@@ -50,6 +51,22 @@ def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
         d = axis_distances(pts, np.asarray(face.params["center"], float), np.asarray(face.params["axis"], float))
         r = d - float(face.params["radius"])
         return r if face.params.get("convex", True) else -r
+    try:
+        if face.kind == "sphere":  # (without these, a sphere or cone was banded by the distance to its nearest
+            # nominal sample — 1.5 mm apart on a large part — and lost 90 % of its points: "not scanned")
+            r = np.linalg.norm(pts - np.asarray(face.params["center"], float), axis=1) - float(face.params["radius"])
+            return r if face.params.get("convex", True) else -r
+        if face.kind == "cone":  # distance to the generator line in the (height, radius) half-plane
+            a = np.asarray(face.params["axis"], float)
+            a = a / np.linalg.norm(a)
+            v = pts - np.asarray(face.params["apex"], float)
+            h = v @ a
+            rho = np.linalg.norm(v - np.outer(h, a), axis=1)
+            t = float(face.params["half_angle"])
+            r = rho * np.cos(t) - np.abs(h) * np.sin(t)
+            return r if face.params.get("convex", True) else -r
+    except (KeyError, TypeError, ValueError):
+        return None
     return None
 
 
