@@ -245,5 +245,10 @@ def test_ctc03_face_tilted_past_its_angularity_rejects_it(ctc03):
     tilt = lambda p, face: p + np.outer(1.30 * (p @ u - u0) / width, n)
     got = inspection.inspect(nominal, planted(nominal, scan, ["Face111"], tilt), plan, seed=0)
     t2 = entry(got, "T2")
-    assert changed(verdict_map(res), verdict_map(got)) == {"T2": ("accept", "reject")}, t2
+    # CTC-03's 1.9 mm deep bores hold ~20 points at this coarse spacing, the match's minimum: re-aligned, one may
+    # come and go between "not measured" and "accept" (before #11's match fix they were never measured); no other
+    # verdict may change, and nothing else may be rejected
+    diff = {k: v for k, v in changed(verdict_map(res), verdict_map(got)).items()
+            if set(v) != {"not measured", "accept"}}
+    assert diff == {"T2": ("accept", "reject")}, t2
     assert t2["value"] == pytest.approx(1.30 * (width - 0.3) / width, abs=0.03)
