@@ -42,7 +42,8 @@ class FaceMatch:
 
 
 def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
-    """Signed distance to the face's exact surface (outward positive) for planes and cylinders, else None."""
+    """Signed distance to the face's exact surface (outward positive) for planes, cylinders, spheres and cones,
+    else None."""
     if face.kind == "plane":
         n = np.asarray(face.params["normal"], float)
         return (pts - np.asarray(face.params["point"], float)) @ n
@@ -50,6 +51,22 @@ def surface_distance(face: NominalFace, pts: np.ndarray) -> np.ndarray | None:
         d = axis_distances(pts, np.asarray(face.params["center"], float), np.asarray(face.params["axis"], float))
         r = d - float(face.params["radius"])
         return r if face.params.get("convex", True) else -r
+    try:
+        if face.kind == "sphere":  # (without these, a sphere or cone was banded by the distance to its nearest
+            # nominal sample — 1.5 mm apart on a large part — and lost 90 % of its points: "not scanned")
+            r = np.linalg.norm(pts - np.asarray(face.params["center"], float), axis=1) - float(face.params["radius"])
+            return r if face.params.get("convex", True) else -r
+        if face.kind == "cone":  # distance to the generator line in the (height, radius) half-plane
+            a = np.asarray(face.params["axis"], float)
+            a = a / np.linalg.norm(a)
+            v = pts - np.asarray(face.params["apex"], float)
+            h = v @ a
+            rho = np.linalg.norm(v - np.outer(h, a), axis=1)
+            t = float(face.params["half_angle"])
+            r = rho * np.cos(t) - np.abs(h) * np.sin(t)
+            return r if face.params.get("convex", True) else -r
+    except (KeyError, TypeError, ValueError):
+        return None
     return None
 
 
@@ -122,12 +139,18 @@ def detached_points(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: fl
         return 0
     if face.kind == "plane":
         foot = pts - np.outer(d, np.asarray(face.params["normal"], float))
-    else:  # cylinder: along the radius onto the nominal radius
+    elif face.kind == "cylinder":  # along the radius onto the nominal radius
         a = np.asarray(face.params["axis"], float) / np.linalg.norm(face.params["axis"])
         v = pts - np.asarray(face.params["center"], float)
         rad = v - np.outer(v @ a, a)
         r = np.maximum(np.linalg.norm(rad, axis=1), 1e-12)
         foot = pts - rad * ((r - float(face.params["radius"])) / r)[:, None]
+    elif face.kind == "sphere":  # along the radius onto the sphere
+        v = pts - np.asarray(face.params["center"], float)
+        r = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+        foot = pts - v * ((r - float(face.params["radius"])) / r)[:, None]
+    else:  # a cone: the points themselves (their footprints' gaps are off by at most the distances' difference)
+        foot = pts
     gap, j = cKDTree(foot[~outer]).query(foot[outer], k=1, distance_upper_bound=reach, workers=-1)
     near = np.isfinite(gap)
     jump = np.abs(d[outer][near] - d[~outer][j[near]])
@@ -153,16 +176,51 @@ MIN_DENSITY_RATIO = 0.2  # … at this share of the scan's typical point density
 COVERAGE_POINTS = 20_000  # the coverage test looks at up to this many of a face's points
 
 
-def face_coverage(face_samples: np.ndarray, pts: np.ndarray, radius: float, expected: float) -> tuple:
-    """(share of a face's nominal samples — its area — with a scan point within ``radius``, the median
-    number of other points within ``radius`` of each point over the ``expected`` number at the scan's typical
-    density). A scanned surface has ~1 (½ along its border); scattered outliers have a few %."""
+DENSITY_K = 8  # the local density of a face's points is taken from the distance to their k-th neighbour
+
+
+def face_coverage(face_samples: np.ndarray, pts: np.ndarray, radius: float, spacing: float) -> tuple:
+    """(share of a face's nominal samples — its area — with a scan point within ``radius``, the median local
+    density of its points over the density of a scan of point spacing ``spacing``). The local density of a
+    point is ``k / (π d_k²)``, d_k the distance to its k-th neighbour (:data:`DENSITY_K`) among the face's
+    points: a scanned surface has ~1 however narrow the face (a 2 mm high hole wall as much as a large plane,
+    as long as it is a few spacings wide), a line of a neighbour's edge points ~0.15, scattered outliers a
+    few %."""
     if len(face_samples) == 0 or len(pts) == 0:
         return 0.0, 0.0
     tree = cKDTree(pts)
     d, _ = tree.query(face_samples, k=1, distance_upper_bound=radius, workers=-1)
-    around = tree.query_ball_point(pts, radius, return_length=True, workers=-1) - 1
-    return float(np.isfinite(d).mean()), float(np.median(around)) / max(expected, 1e-12)
+    coverage = float(np.isfinite(d).mean())
+    if len(pts) <= DENSITY_K:
+        return coverage, 0.0
+    dk, _ = tree.query(pts, k=DENSITY_K + 1, workers=-1)
+    local = DENSITY_K / (np.pi * np.maximum(dk[:, -1], 1e-9) ** 2)
+    return coverage, float(np.median(local)) * max(spacing, 1e-9) ** 2
+
+
+def inner_area(face: NominalFace, margin: float) -> float:
+    """The face's area farther than ``margin`` from its boundary (area − boundary length × margin, at least a
+    tenth of the area)."""
+    tris = np.asarray(face.triangles, dtype=np.int64)
+    if len(tris) == 0 or margin <= 0:
+        return max(float(face.area), 1e-9)
+    edges = np.sort(np.vstack([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    border = uniq[counts == 1]
+    v = np.asarray(face.vertices, float)
+    length = float(np.linalg.norm(v[border[:, 1]] - v[border[:, 0]], axis=1).sum())
+    return max(float(face.area) - length * margin, 0.1 * float(face.area), 1e-9)
+
+
+def exact_edge_distances(face: NominalFace, pts: np.ndarray, step: float) -> np.ndarray:
+    """Distance of ``pts`` to the boundary of ``face`` (its tessellation's boundary edges, sampled every
+    ``step``): exact to ~step²/(8·d), unlike the nominal samples' own edge distance, which is only as fine as
+    their spacing (1.7 mm on a large part: a 2 mm high hole wall would lose all its points to a 0.15 mm margin)."""
+    edge = boundary_points(face, step)
+    if len(edge) == 0 or len(pts) == 0:
+        return np.full(len(pts), np.inf)
+    d, _ = cKDTree(edge).query(pts, k=1, workers=-1)
+    return d
 
 
 def scan_spacing_estimate(points: np.ndarray, probe: int = 5000, k: int = 12) -> float:
@@ -189,7 +247,6 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
     spacing = float(np.sqrt(sum(f.area for f in nominal.faces) / max(len(samples), 1)))
     if scan_spacing is None or not np.isfinite(scan_spacing) or scan_spacing <= 0:
         scan_spacing = scan_spacing_estimate(points)
-    typical_density = 1.0 / max(scan_spacing, 1e-6) ** 2
     sample_order = np.argsort(samples.face, kind="stable")
     sample_bounds = np.searchsorted(samples.face[sample_order], np.arange(len(nominal.faces) + 1))
     # a point within ``band`` of its face lies within sqrt(band² + spacing²) of a sample: farther ones match none
@@ -215,8 +272,21 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
         beyond = int(np.count_nonzero(~near))
         cand, d = cand[near], None if d is None else d[near]
         if edge_margin > 0:
-            inside = edge_dist[cand] >= edge_margin
-            cand, d = cand[inside], None if d is None else d[inside]
+            # distance to the boundary measured along the surface: sqrt(3-D distance² − surface distance²), so a
+            # neighbour's point just past the edge (as far from the boundary as from the surface: a plane's
+            # points beside a hole's rim, within the band of the hole's wall) counts as on the edge. The
+            # samples' edge distance ± the gap to the sample bounds the 3-D one (triangle inequality): only the
+            # points it leaves undecided get their exact distance to the face's boundary
+            off = np.abs(d) if d is not None else np.zeros(len(cand))
+            lower = np.sqrt(np.maximum(edge_dist[cand] ** 2 - off ** 2, 0.0))
+            lower[edge_dist[cand] < 0] = 0.0
+            upper = edge_of_sample[nearest[cand]] + dist[cand]
+            unsure = (lower < edge_margin) & (upper >= edge_margin)
+            keep = lower >= edge_margin
+            if unsure.any():
+                exact = exact_edge_distances(face, points[cand[unsure]], min(edge_margin / 3, spacing / 2))
+                keep[unsure] = np.sqrt(np.maximum(exact ** 2 - off[unsure] ** 2, 0.0)) >= edge_margin
+            cand, d = cand[keep], None if d is None else d[keep]
         # coverage of the face's interior (beyond the edge margin, where the neighbours' edge points are gone)
         own = sample_order[sample_bounds[i]:sample_bounds[i + 1]]
         inner = own[edge_of_sample[own] >= edge_margin] if edge_margin > 0 else own
@@ -226,7 +296,10 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
             stride = max(1, len(cand) // COVERAGE_POINTS)
             radius = 2.0 * max(spacing, scan_spacing * np.sqrt(stride))
             coverage, density = face_coverage(samples.points[inner], points[cand[::stride]], radius,
-                                              np.pi * radius ** 2 * typical_density / stride)
+                                              scan_spacing * np.sqrt(stride))
+            # a face only one or two spacings wide (a 1.9 mm bore wall scanned every 0.9 mm) is a line to the
+            # k-NN density: there its count of points over its area beyond the margin says it is scanned
+            density = max(density, len(cand) * scan_spacing ** 2 / inner_area(face, edge_margin))
             if coverage < MIN_COVERAGE or density < MIN_DENSITY_RATIO:
                 matches[face.name] = FaceMatch(face.name, np.zeros(0, dtype=np.int64), (), (
                     f"{face.name} not scanned: its {len(cand)} scan points away from its edges cover "
