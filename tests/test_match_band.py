@@ -13,11 +13,13 @@ its value may not move by more than its uncertainty, or it is "not measured" —
   touch the pin's only along the rib's edges). Before the fix (register/match.py ``detached_points``) the 0.5 mm
   rib was taken by the ±1.2 mm band and measured as the pin — three wrong rejects: with this module's scans, pin
   behind scanned, D1 Ø2.4219 (clean 1.9996, U 0.023), cylindricity 0.745, position 0.775; pin behind hidden, D1
-  Ø2.4508, cylindricity 0.554, position 0.950. Now the pin is "not measured" with the reason. The ribs 1.0 and 1.5 mm away lie beyond the reach of the ±0.6 band and never
+  Ø2.4508, cylindricity 0.554, position 0.950. Now, when every point beyond the default band is detached (pin
+  behind scanned), the pin is measured from its points within the default band (as on the clean scan); when some
+  are not (pin behind hidden), it is "not measured" with the reason. The ribs 1.0 and 1.5 mm away lie beyond the reach of the ±0.6 band and never
   started the widening;
 * flash: a 0.1 mm fin out of side face Face2 at mid height, 12 mm long, 0.5 and 1.5 mm out: the band is widened
-  to ±1.2 mm, the plane's robust trim drops the fin's points (a minority, spread along the normal) and the check
-  then finds nothing detached: W and Face2's flatness stay measured (moved by < 0.5 µm);
+  to ±1.2 mm, the fin's points beyond the default band are detached, none is continuous with the face: Face2 is measured
+  from its points within the default band, W, Face2's flatness and the position to datum C stay measured;
 * a pad: a 1.5 × 3 × 0.5 block on the top face 0.5 / 1.0 mm beside pin Face8.
 
 And the control: pin Face7 really moved 0.4 mm sideways (beyond the ±0.3 band) is still measured through the widened
@@ -141,10 +143,10 @@ def test_a_rib_beside_a_pin_is_not_taken_as_the_pin(lever, gap, hidden):
     got = inspect(nominal, with_extra(scan, rib(rng, gap), drop=drop), plan(), seed=0)
     assert compare(base, got) == []
     d1 = by_id(got)["D1"]
-    if gap == 0.5:  # the rib is within the widened band: the pin is "not measured", with the reason
+    if gap == 0.5 and hidden:  # the rib's points beyond the band touch no pin point: "not measured", with why
         assert d1["verdict"] == "not measured" and "not in the CAD" in d1["reason"], d1
-    else:
-        assert d1["verdict"] == "accept"
+    else:  # every point beyond the default band is the rib's: the pin is measured from its own (compare: as clean)
+        assert d1["verdict"] == "accept", d1
     for cid in ("D2", "H", "W", "T", "F"):  # away from the rib: measured as on the clean scan
         assert by_id(got)[cid]["verdict"] == "accept", cid
 

@@ -130,13 +130,19 @@ DETACHED_SLOPE, DETACHED_STEP = 0.5, 0.05  # a widened band's point is detached 
 
 
 def detached_points(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: float) -> int:
-    """How many of a face's points beyond :data:`BAND` (signed distances ``d``) sit next to (footprint on the
+    """How many of a face's points are detached (:func:`detached_mask`)."""
+    return int(np.count_nonzero(detached_mask(face, pts, d, reach)))
+
+
+def detached_mask(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: float) -> np.ndarray:
+    """Which of a face's points beyond :data:`BAND` (signed distances ``d``) sit next to (footprint on the
     nominal surface within ``reach``) one of its points within the band at a jump in distance steeper than
     :data:`DETACHED_SLOPE`: a surface not in the CAD beside the face (a rib, a boss, a flash), not the face itself
     deviating, whose points form one surface continuous with the rest (a tilted, shifted or bent face)."""
     outer = np.abs(d) > BAND
+    mask = np.zeros(len(pts), dtype=bool)
     if outer.sum() < 10 or outer.all():
-        return 0
+        return mask
     if face.kind == "plane":
         foot = pts - np.outer(d, np.asarray(face.params["normal"], float))
     elif face.kind == "cylinder":  # along the radius onto the nominal radius
@@ -154,7 +160,9 @@ def detached_points(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: fl
     gap, j = cKDTree(foot[~outer]).query(foot[outer], k=1, distance_upper_bound=reach, workers=-1)
     near = np.isfinite(gap)
     jump = np.abs(d[outer][near] - d[~outer][j[near]])
-    return int(np.count_nonzero(jump > DETACHED_STEP + DETACHED_SLOPE * gap[near]))
+    hit = np.flatnonzero(outer)[near]
+    mask[hit[jump > DETACHED_STEP + DETACHED_SLOPE * gap[near]]] = True
+    return mask
 
 
 def nearest_samples(points: np.ndarray, samples: SurfaceSamples, reach: float,
@@ -311,8 +319,15 @@ def match_faces(points: np.ndarray, nominal: Nominal, samples: SurfaceSamples,
             cand, d = cand[keep], None if d is None else d[keep]
         # a widened band must not take a neighbouring surface that is not in the CAD (what the trim left of it)
         if band > BAND and d is not None:
-            n = detached_points(face, points[cand], d, 3 * max(spacing, scan_spacing))
-            if n >= max(10, 0.01 * len(cand)):
+            detached = detached_mask(face, points[cand], d, 3 * max(spacing, scan_spacing))
+            n = int(detached.sum())
+            rest = int(np.count_nonzero((np.abs(d) > BAND) & ~detached))
+            if n >= max(10, 0.01 * len(cand)) and rest < max(10, 0.01 * len(cand)):
+                # every point beyond the default band is on the other surface: the face itself does not deviate
+                # beyond it, so it is measured from its points within the default band (what that band takes)
+                own = np.abs(d) <= BAND
+                cand, d, beyond = cand[own], d[own], 0
+            elif n >= max(10, 0.01 * len(cand)):
                 matches[face.name] = FaceMatch(face.name, np.zeros(0, dtype=np.int64), (), (
                     f"{face.name} not measured: {n} of its scan points within ±{band:.2g} mm lie on another surface "
                     "beside it, not in the CAD (a rib, boss or flash: detached from the face's own points)"), beyond)
