@@ -452,11 +452,12 @@ def test_a_long_table_continues_on_a_second_sheet(ftc10_a3):
     balloons = _views(page, "TechDraw::DrawViewBalloon")
     assert len(balloons) == sum(max(1, len(json.loads(r.Instances or "[]"))) for r in results) >= 66
     assert not _views(pages[1], "TechDraw::DrawViewBalloon")
-    if drawing.drawn_text_factor() == 1.0:  # FreeCAD 0.x: A3 holds FTC-10's 66 balloons apart
+    if len(balloons) == 66 and drawing.drawn_text_factor() == 1.0:  # FreeCAD 0.x: A3 holds 66 balloons apart
         assert page.VoxInspectUnplaced == 0
     if page.VoxInspectUnplaced == 0:
         _assert_balloons_clear(page)
-    else:  # 1.x: its instances and larger texts crowd a forced A3; the sheet says so instead of hiding it
+    else:  # the scan's pattern instances (measured, each its own balloon) or 1.x's larger texts crowd a forced
+        # A3: the sheet says so instead of hiding it (the automatic choice takes a larger sheet: test below)
         notes = [line for n in _views(page, "TechDraw::DrawViewAnnotation") for line in n.Text]
         assert any(line.startswith(f"{page.VoxInspectUnplaced} balloon(s) found no free place") for line in notes)
     drawing.build_page(doc, sheet="A3")  # rebuilt: the old pages, tables and spreadsheets are gone
