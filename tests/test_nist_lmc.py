@@ -29,15 +29,13 @@ spacing 1.1 mm (~2·10^5 points, σ 4 µm, random pose), as test_nist_defects.py
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import freecad_voxinspect.pipeline.inspection as inspection
+from test_nist_defects import FTC06, NIST, changed, enlarge, entry, planted, verdict_map
 
-NIST = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "nist-pmi" / "NIST_CTC_STEP_PMI"
-FTC06 = "nist_ftc_06_asme1_ap242-e1.stp"
 SPACING = 1.1
 HOLE, SHIFT = ("Face81", "Face82"), np.array([0.45, 0.0, 0.0])
 MMC, LMC, TOL = 10.541 - 0.2032, 10.541 + 0.2032, 0.635
@@ -57,44 +55,10 @@ def lmc_plan(plan):
     return dataclasses.replace(plan, characteristics=tuple(chars))
 
 
-def planted(nominal, scan, faces, move) -> np.ndarray:
-    """The scan with the points of ``faces`` moved by ``move(cad_points, face)`` in the CAD frame (scan = T·cad)."""
-    T = scan.transform
-    cad = (scan.points - T[:3, 3]) @ T[:3, :3]
-    for name in faces:
-        f = nominal.face(name)
-        sel = scan.face == f.index - 1
-        assert np.count_nonzero(sel) > 50, name
-        cad[sel] = move(cad[sel], f)
-    return cad @ T[:3, :3].T + T[:3, 3]
-
-
 def resize(by_diameter: float):
     """Move a cylinder's points radially by half of ``by_diameter`` (negative: a smaller hole), then ``SHIFT``."""
-    def move(p, f):
-        a = np.asarray(f.params["axis"], float)
-        q = p - np.asarray(f.params["center"], float)
-        radial = q - np.outer(q @ a, a)
-        return p + 0.5 * by_diameter * radial / np.linalg.norm(radial, axis=1)[:, None] + SHIFT
-    return move
-
-
-def verdict_map(res: dict) -> dict:
-    out = {}
-    for c in res["characteristics"]:
-        out[c["id"]] = c["verdict"]
-        for i in c.get("instances") or ():
-            out[(c["id"], *i["features"])] = i["verdict"]
-    return out
-
-
-def entry(res: dict, cid: str, features=None) -> dict:
-    c = next(c for c in res["characteristics"] if c["id"] == cid)
-    return c if features is None else next(i for i in c["instances"] if tuple(i["features"]) == tuple(features))
-
-
-def changed(base: dict, got: dict) -> dict:
-    return {k: (base.get(k), got.get(k)) for k in set(base) | set(got) if base.get(k) != got.get(k)}
+    grow = enlarge(by_diameter)
+    return lambda p, f: grow(p, f) + SHIFT
 
 
 @pytest.fixture(scope="module")
