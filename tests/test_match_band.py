@@ -10,7 +10,7 @@ its value may not move by more than its uncertainty, or it is "not measured" —
 
 * rib: a thin (0.1 mm) partial cylinder wall coaxial with pin Face7 (Ø2, z 2…5), 0.5 and 1.5 mm beside it, over
   140° and z 2…4, both sides scanned; with the pin behind it scanned (a double layer) and hidden (the rib's points
-  touch the pin's only along the rib's edges). Before the fix (register/match.py ``detached_points``) the 0.5 mm
+  touch the pin's only along the rib's edges). Before the fix (register/match.py ``detached_mask``) the 0.5 mm
   rib was taken by the ±1.2 mm band and measured as the pin — three wrong rejects: with this module's scans, pin
   behind scanned, D1 Ø2.4219 (clean 1.9996, U 0.023), cylindricity 0.745, position 0.775; pin behind hidden, D1
   Ø2.4508, cylindricity 0.554, position 0.950. Now, when every point beyond the default band is detached (pin
@@ -33,7 +33,7 @@ import pytest
 
 from freecad_voxinspect.pipeline.inspection import inspect
 from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
-from freecad_voxinspect.register.match import BAND, detached_points
+from freecad_voxinspect.register.match import BAND, detached_mask
 
 SPACING = 0.15
 SIGMA = 0.004
@@ -181,7 +181,7 @@ def test_a_pin_really_moved_beyond_the_band_is_still_measured(lever):
     assert got["D1"]["verdict"] == "accept" and got["D1"]["value"] == pytest.approx(2.0, abs=0.01)
 
 
-def test_detached_points_counts_a_second_layer_not_a_tilt(part_nominal):
+def test_detached_mask_finds_a_second_layer_not_a_tilt(part_nominal):
     """The rule itself, on synthetic points of the lever's top face Face3 (z = 2): a layer 0.5 mm above part of
     it is detached; the same face tilted so that it spans 1 mm is not (one surface, slope 0.05)."""
     face = part_nominal("latching_lever").face("Face3")
@@ -191,7 +191,7 @@ def test_detached_points_counts_a_second_layer_not_a_tilt(part_nominal):
     layer = np.column_stack([rng.uniform([10, 4], [14, 8], (600, 2)), np.full(600, 2.5)])
     pts = np.vstack([flat, layer]) + rng.normal(0, SIGMA, (len(flat) + len(layer), 3))
     d = pts[:, 2] - 2.0
-    assert detached_points(face, pts, d, 0.3) >= 500
+    assert detached_mask(face, pts, d, 0.3).sum() >= 500
     tilted = flat + np.outer(1.0 * (flat[:, 0] - 20) / 36, [0, 0, 1.0]) + rng.normal(0, SIGMA, flat.shape)
     assert np.abs(tilted[:, 2] - 2).max() > BAND
-    assert detached_points(face, tilted, tilted[:, 2] - 2.0, 0.3) == 0
+    assert detached_mask(face, tilted, tilted[:, 2] - 2.0, 0.3).sum() == 0

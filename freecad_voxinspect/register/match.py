@@ -129,11 +129,6 @@ BAND = 0.3  # mm: the default match band; points beyond it are taken only by a w
 DETACHED_SLOPE, DETACHED_STEP = 0.5, 0.05  # a widened band's point is detached beyond this slope + step (mm)
 
 
-def detached_points(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: float) -> int:
-    """How many of a face's points are detached (:func:`detached_mask`)."""
-    return int(np.count_nonzero(detached_mask(face, pts, d, reach)))
-
-
 def detached_mask(face: NominalFace, pts: np.ndarray, d: np.ndarray, reach: float) -> np.ndarray:
     """Which of a face's points beyond :data:`BAND` (signed distances ``d``) sit next to (footprint on the
     nominal surface within ``reach``) one of its points within the band at a jump in distance steeper than
