@@ -577,6 +577,7 @@ SIGMA_FLOOR = 0.001   # mm: below this σ̂ the nominal samples' own discretisat
 OFF_CAD_SIGMAS = 10.0
 OFF_CAD_MIN = 0.1     # mm: what a smooth field leaves of a local warp stays below this
 SHIFT_SEARCH_OFF = 0.01  # a best pose leaving more than this share off the CAD gets a translation multi-start
+SHIFT_ICP_STEPS = 10  # Gauss–Newton steps per window for each start of that search (a warped part never converges)
 
 
 def _monomials(x: np.ndarray, degree: int) -> np.ndarray:
@@ -723,22 +724,24 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         one wall thickness off (the 0.8 mm shell: 30 % of the points off). ICP from the pose shifted by
         ±2·tol … ±8·tol per axis (coordinate descent, two sweeps); a start is kept only when it leaves fewer points off
         the CAD. The gates judge the result as any other pose."""
-        cur = r
+        cur, unchanged = r, 0
         for e in [*frame, *frame]:  # twice: a greedy first step along one axis can be undone after the others
-            if cur[6] <= SHIFT_SEARCH_OFF / 2:
-                break
+            if cur[6] <= SHIFT_SEARCH_OFF / 2 or unchanged == len(frame):
+                break  # (a whole sweep that moved nothing would only repeat itself)
             here = cur
             for k in (1, 2, 3, 4):
                 for sgn in (1.0, -1.0):
                     init = cur[3].copy()
                     init[:3, 3] += sgn * k * 2 * tol * e
-                    T = icp_point_to_plane(quick, coarse, init, (tol, 0.1), exact=True)
+                    # a start is judged, not finished: the winner is refined on the full subsample below
+                    T = icp_point_to_plane(quick, coarse, init, (tol, 0.1), exact=True, max_iteration=SHIFT_ICP_STEPS)
                     if not np.all(np.isfinite(T)):
                         continue
                     off = pose_quality(quick, samples, T, sigma).off_cad
                     if off < here[6] - 0.005:
                         fitness, rms, tukey = evaluate(T, quick)
                         here = [fitness, -rms, cur[2], T, rms, tukey, off]
+            unchanged = unchanged + 1 if here is cur else 0
             cur = here
         return cur
 
