@@ -32,8 +32,10 @@ $(STAMP): requirements.txt constraints.txt pyproject.toml
 demo: setup
 	$(PY) -m freecad_voxinspect.demo --out demo-out
 
+# The suite runs on TEST_JOBS processes (pytest-xdist), each test module on one of them (its fixtures built once).
+TEST_JOBS ?= 2
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile tests
 
 # The FreeCAD tests under FreeCAD 1.0 / Python 3.13, in a Debian 13 root built once under ~/.cache/voxinspect
 # (debootstrap; needs root). See tools/freecad1/run.sh.

@@ -54,6 +54,14 @@ def fixtures_match_this_freecad() -> bool:
     converted from the solids, so their face names are those of the shapes that version builds)."""
     fc = sys.modules.get("FreeCAD")
     return fc is None or tuple(fc.Version()[:2]) == FIXTURE_FREECAD
+def xvfb_run(screen: str = "1280x1024x24") -> list:
+    """The ``xvfb-run`` command line for a GUI test: ``-a`` picks a free display, searching from a number of this
+    pytest-xdist worker's own (two workers searching from :99 at once would both take it)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    start = 99 + 20 * int(re.sub(r"\D", "", worker) or 0)
+    return ["xvfb-run", "-a", "-n", str(start), "-s", f"-screen 0 {screen}"]
+
+
 #: ``../shared/data`` beside the repository: large or GPL data that the repository does not hold
 SHARED = REPO.parent / "shared" / "data"
 

@@ -21,6 +21,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from conftest import xvfb_run
 
 from freecad_voxinspect.workbench.app import import_freecad
 
@@ -628,7 +629,7 @@ def exported(inspected, tmp_path_factory):
     (tmp / "export.py").write_text(GUI_SCRIPT)
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
     env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_DRAWING_JOB=str(tmp / "job.json"))
-    proc = subprocess.run(["timeout", "900", "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
+    proc = subprocess.run(["timeout", "900", *xvfb_run(), "freecad",
                            str(tmp / "export.py")], env=env, cwd=tmp, capture_output=True, text=True, timeout=960)
     assert (tmp / "result.json").exists(), f"rc {proc.returncode}: {proc.stderr[-2000:]}"
     record = json.loads((tmp / "result.json").read_text())

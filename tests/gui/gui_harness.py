@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from conftest import xvfb_run
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 
@@ -32,7 +34,7 @@ def run_flow(script: str, tmp: Path, artifacts: Path, timeout: int, **job) -> di
     (tmp / "job.json").write_text(json.dumps(job))
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
     env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_GUI_JOB=str(tmp / "job.json"))
-    proc = subprocess.run(["timeout", str(timeout), "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
+    proc = subprocess.run(["timeout", str(timeout), *xvfb_run(), "freecad",
                            job["script"]], env=env, cwd=tmp, capture_output=True, text=True, timeout=timeout + 20)
     (artifacts / "freecad_stdout.txt").write_text(proc.stdout + "\n--- stderr ---\n" + proc.stderr)
     assert Path(job["result"]).exists(), f"the GUI script wrote nothing (rc {proc.returncode}): {proc.stderr[-2000:]}"

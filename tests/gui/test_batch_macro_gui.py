@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import xvfb_run
 
 pytestmark = pytest.mark.gui  # needs the FreeCAD GUI (Xvfb)
 
@@ -83,7 +84,7 @@ def test_cavity_compare_macro_in_the_gui(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "QT_QPA_PLATFORM")}
     env.update(HOME=str(home), QTWEBENGINE_DISABLE_SANDBOX="1", VOXINSPECT_BATCH_JSON=str(tmp_path / "job.json"),
                VOXINSPECT_MACRO=str(MACRO))
-    proc = subprocess.run(["timeout", "240", "xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", "freecad",
+    proc = subprocess.run(["timeout", "240", *xvfb_run(), "freecad",
                            str(tmp_path / "driver.py")], env=env, cwd=tmp_path, capture_output=True, text=True,
                           timeout=260)
     result_file = Path(str(out) + ".result.json")
