@@ -87,7 +87,7 @@ def shared_path(rel: str) -> Path:
 
 #: conftest fixtures that need FreeCAD: a test using one is marked ``freecad`` automatically (a test module names
 #: its own such fixtures in ``FREECAD_FIXTURES``)
-FREECAD_FIXTURES = ("part_shape", "doc")
+FREECAD_FIXTURES = ("part_shape", "doc", "nist_part")
 _MODULE_MARK = re.compile(r"^pytestmark\s*=\s*\[?\s*pytest\.mark\.(freecad|gui)\b", re.M)
 
 
@@ -227,6 +227,25 @@ def part_scan(part_nominal):
         key = (name, tuple(sorted((k, freeze(v)) for k, v in kw.items())))
         if key not in cache:
             cache[key] = virtual_scan(part_nominal(name), **kw)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def nist_part():
+    """Factory ``nist_part(path) -> (Nominal, Plan)``: a STEP AP242 file's nominal (FreeCAD's reader) and its semantic
+    PMI, read once per session (1–9 s a NIST part; several test modules inspect the same ones). Shared objects:
+    copy arrays before changing them, ``dataclasses.replace`` a plan."""
+    from freecad_voxinspect.plan.ap242 import read_ap242
+    from freecad_voxinspect.workbench.app.shapes import load_nominal
+
+    cache: dict = {}
+
+    def get(path):
+        key = str(Path(path).resolve())
+        if key not in cache:
+            cache[key] = (load_nominal(Path(path)), read_ap242(Path(path)))
         return cache[key]
 
     return get

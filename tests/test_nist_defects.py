@@ -45,20 +45,17 @@ SPACING = {FTC06: 1.1}
 pytestmark = pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-pmi not present")
 
 
-def _perfect(name: str):
+def _perfect(nist_part, name: str):
     from freecad_voxinspect.cloud.virtualscan import virtual_scan
-    from freecad_voxinspect.plan.ap242 import read_ap242
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
 
-    nominal = load_nominal(NIST / name)
-    plan = read_ap242(NIST / name)
+    nominal, plan = nist_part(NIST / name)
     scan = virtual_scan(nominal, spacing=SPACING[name], sigma=0.004, seed=1)
     return nominal, plan, scan, inspection.inspect(nominal, scan.points, plan, seed=0)
 
 
 @pytest.fixture(scope="module")
-def ftc06():
-    return _perfect(FTC06)
+def ftc06(nist_part):
+    return _perfect(nist_part, FTC06)
 
 
 def verdict_map(res: dict) -> dict:
@@ -223,8 +220,8 @@ SPACING[CTC03] = 1.2
 
 
 @pytest.fixture(scope="module")
-def ctc03():
-    return _perfect(CTC03)
+def ctc03(nist_part):
+    return _perfect(nist_part, CTC03)
 
 
 def test_ctc03_face_tilted_past_its_angularity_rejects_it(ctc03):

@@ -62,13 +62,11 @@ def resize(by_diameter: float):
 
 
 @pytest.fixture(scope="module")
-def ftc06_lmc():
+def ftc06_lmc(nist_part):
     from freecad_voxinspect.cloud.virtualscan import virtual_scan
-    from freecad_voxinspect.plan.ap242 import read_ap242
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
 
-    nominal = load_nominal(NIST / FTC06)
-    plan = lmc_plan(read_ap242(NIST / FTC06))
+    nominal, plan = nist_part(NIST / FTC06)
+    plan = lmc_plan(plan)
     scan = virtual_scan(nominal, spacing=SPACING, sigma=0.004, seed=1)
     return nominal, plan, scan, inspection.inspect(nominal, scan.points, plan, seed=0)
 

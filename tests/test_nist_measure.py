@@ -33,16 +33,13 @@ CTC03 = ("nist_ctc_03_asme1_ap242-e1.stp", "nist_ctc_03_asme1_ap242-e2.stp")
 pytestmark = [pytest.mark.freecad, pytest.mark.skipif(not NIST.is_dir(), reason="../shared/data/nist-pmi not present")]
 
 
-def measured(name: str, spacing: float, seed: int = 3):
+def measured(nist_part, name: str, spacing: float, seed: int = 3):
     """(plan, {id: results.json entry}) of the perfect part's virtual scan measured in the CAD frame."""
     from freecad_voxinspect.cloud.virtualscan import scan_to_cad, virtual_scan
     from freecad_voxinspect.nominal.sampling import sample_surface
-    from freecad_voxinspect.plan.ap242 import read_ap242
     from freecad_voxinspect.register.match import match_faces
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
 
-    nominal = load_nominal(NIST / name)
-    plan = read_ap242(NIST / name)
+    nominal, plan = nist_part(NIST / name)
     scan = virtual_scan(nominal, spacing=spacing, sigma=0.004, outlier_fraction=0.0015, seed=seed)
     pts = scan_to_cad(scan)
     area = sum(f.area for f in nominal.faces)
@@ -58,8 +55,8 @@ def measured(name: str, spacing: float, seed: int = 3):
 
 
 @pytest.fixture(scope="module", params=CTC03, ids=("e1", "e2"))
-def ctc03(request):
-    return request.param, *measured(request.param, 0.9)
+def ctc03(request, nist_part):
+    return request.param, *measured(nist_part, request.param, 0.9)
 
 
 def test_ctc03_bores_and_the_frames_on_them_are_measured_right(ctc03):
@@ -88,8 +85,8 @@ def test_ctc03_bores_and_the_frames_on_them_are_measured_right(ctc03):
             {k: (e["verdict"], e["reason"][:80]) for k, e in got.items() if e["verdict"] not in ("accept", "info")}
 
 
-def test_ctc05_datum_target_sizes_are_info():
-    plan, got = measured("nist_ctc_05_asme1_ap242-e1.stp", 2.0)
+def test_ctc05_datum_target_sizes_are_info(nist_part):
+    plan, got = measured(nist_part, "nist_ctc_05_asme1_ap242-e1.stp", 2.0)
     for cid, target, size in (("D3", "C1", 31.75), ("D5", "C1", 50.8), ("D4", "D1", 31.75), ("D6", "D1", 50.8)):
         e = got[cid]
         assert e["verdict"] == "info" and e["methods"]["datum_target"] == target, e
@@ -98,11 +95,11 @@ def test_ctc05_datum_target_sizes_are_info():
     assert got["D2"]["verdict"] == "accept", got["D2"]
 
 
-def test_ftc06_spheres_and_cones_are_matched():
+def test_ftc06_spheres_and_cones_are_matched(nist_part):
     """FTC-06's Ø31.75 spherical ends, R12.7 socket and the cones of datums G and H: the match banded spheres and
     cones by the distance to their nearest nominal sample (1.5 mm apart), so 90 % of their points fell out and
     they were "not scanned" (D3, D11, T6, T9–T12 not measured). Now measured, right, and ≤ 15 µm."""
-    plan, got = measured("nist_ftc_06_asme1_ap242-e1.stp", 1.1)
+    plan, got = measured(nist_part, "nist_ftc_06_asme1_ap242-e1.stp", 1.1)
     for cid in ("D3", "D11", "T6", "T9", "T10", "T11", "T12"):
         e = got[cid]
         assert e["verdict"] == ("info" if plan.characteristic(cid).informational else "accept"), (cid, e["reason"])

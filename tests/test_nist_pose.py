@@ -30,13 +30,10 @@ POSE_REFUSALS = ("off the CAD", "no reliable pose", "lies on the CAD after align
 
 
 @pytest.fixture(scope="module")
-def ctc01():
+def ctc01(nist_part):
     from freecad_voxinspect.cloud.virtualscan import virtual_scan
-    from freecad_voxinspect.plan.ap242 import read_ap242
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
 
-    nominal = load_nominal(CTC01)
-    plan = read_ap242(CTC01)
+    nominal, plan = nist_part(CTC01)
     scan = virtual_scan(nominal, spacing=1.9, sigma=0.004, seed=5)
     return nominal, plan, scan
 
@@ -130,12 +127,10 @@ def test_icp_on_sparse_samples_never_diverges_and_finds_the_pose(ctc01):
     assert rot < 1e-5 and shift < 0.002, (rot, shift)  # measured 5e-7, 0.3 µm (the plain ICP: 12 µm)
 
 
-def test_exact_signed_distance_on_every_surface_kind():
+def test_exact_signed_distance_on_every_surface_kind(nist_part):
     """Surfaces.signed_distance on ftc_10 (planes, cylinders, cones, spheres, tori): 0 on the samples, the offset
     along the sample's normal off them, and the sample's own normal."""
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
-
-    nominal = load_nominal(FTC10)
+    nominal, _ = nist_part(FTC10)
     kinds = {f.kind for f in nominal.faces}
     assert {"plane", "cylinder", "cone", "sphere", "torus"} <= kinds
     s = sample_surface(nominal, count=100_000, rng=np.random.default_rng(0))

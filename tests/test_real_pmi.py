@@ -37,18 +37,15 @@ pytestmark = [pytest.mark.freecad,  # needs FreeCAD (the shell's readers)
 
 
 @pytest.fixture(scope="session")
-def nist():
+def nist(nist_part):
     """Factory ``nist(name) -> (nominal, plan, scan, results)``, each part scanned and inspected once."""
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
-    from freecad_voxinspect.plan.ap242 import read_ap242
     from freecad_voxinspect.cloud.virtualscan import virtual_scan
 
     cache: dict = {}
 
     def get(name: str):
         if name not in cache:
-            nominal = load_nominal(NIST / name)
-            plan = read_ap242(NIST / name)
+            nominal, plan = nist_part(NIST / name)
             scan = virtual_scan(nominal, spacing=PARTS[name], sigma=0.004, seed=1)
             cache[name] = (nominal, plan, scan, inspect(nominal, scan.points, plan, seed=0))
         return cache[name]
