@@ -32,10 +32,11 @@ $(STAMP): requirements.txt constraints.txt pyproject.toml
 demo: setup
 	$(PY) -m freecad_voxinspect.demo --out demo-out
 
-# The suite runs on TEST_JOBS processes (pytest-xdist), each test module on one of them (its fixtures built once).
+# The suite runs on TEST_JOBS processes (pytest-xdist), each test module on one of them (its fixtures built once);
+# one BLAS/OpenMP thread each, so the processes do not wait on each other's spinning math threads.
 TEST_JOBS ?= 2
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile tests
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile tests
 
 # The FreeCAD tests under FreeCAD 1.0 / Python 3.13, in a Debian 13 root built once under ~/.cache/voxinspect
 # (debootstrap; needs root). See tools/freecad1/run.sh.

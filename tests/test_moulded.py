@@ -341,7 +341,8 @@ def test_bowed_plate_is_inspected(moulded):
 # --------------------------------------------------------------------------------------- points vs mesh
 
 
-@pytest.mark.xfail(strict=False, reason="#12: the point scan of the draft box's rib end segments at IoU 0.891 (labels by "
+# not run (22 s, and a non-strict xfail gates nothing): run it with --runxfail when working on #12
+@pytest.mark.xfail(run=False, reason="#12: the point scan of the draft box's rib end segments at IoU 0.891 (labels by "
                                       "distance to the CAD) against 0.938 from its STL, the test's bar 0.9 (the mesh "
                                       "side is right since the denoised-area sampling)")
 def test_points_and_mesh_segment_alike(moulded, tmp_path):
