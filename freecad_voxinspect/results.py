@@ -60,7 +60,8 @@ def absolute_limits(kind: str, nominal, lower, upper, *, informational: bool = F
     return (None if lower is None else nom + lower), (None if upper is None else nom + upper)
 
 
-def _opt_number(x):
+def optional_number(x):
+    """``x`` as a finite float, or None (None, "", a bool, text that is not a number, NaN, ±inf)."""
     if x is None or x == "" or isinstance(x, bool):
         return None
     try:
@@ -75,13 +76,13 @@ def entry_limits(entry: dict, infinite: bool = False) -> tuple:
     otherwise :func:`absolute_limits` of its kind, nominal, deviations, ``basic`` and ``modifiers``. None for an
     open side (``infinite``: ∓inf instead, for arithmetic)."""
     kind = str(entry.get("characteristic") or "")
-    nominal, lower, upper = (_opt_number(entry.get(k)) for k in ("nominal", "lower", "upper"))
+    nominal, lower, upper = (optional_number(entry.get(k)) for k in ("nominal", "lower", "upper"))
     lo, hi = absolute_limits(kind, nominal, lower, upper,
                              informational=bool(entry.get("basic")) or "reference" in (entry.get("modifiers") or ()))
     if "lower_limit" in entry:
-        lo = _opt_number(entry.get("lower_limit"))
+        lo = optional_number(entry.get("lower_limit"))
     if "upper_limit" in entry:
-        hi = _opt_number(entry.get("upper_limit"))
+        hi = optional_number(entry.get("upper_limit"))
     if infinite:
         return (-math.inf if lo is None else float(lo)), (math.inf if hi is None else float(hi))
     return lo, hi
@@ -204,7 +205,7 @@ class CharacteristicResult:
 
     @property
     def measured(self) -> bool:
-        return self.verdict != NOT_MEASURED and _opt_number(self.value) is not None
+        return self.verdict != NOT_MEASURED and optional_number(self.value) is not None
 
     @property
     def deviation(self) -> float | None:

@@ -30,6 +30,7 @@ from freecad_voxinspect.common.vocabulary import GEOMETRIC as _PLAN_GEOMETRIC
 from freecad_voxinspect.common.vocabulary import SEVERITY as _VERDICT_RANK  # info ranks below accept
 from freecad_voxinspect.common.vocabulary import VERDICTS  # accept reject undecided "not measured" info
 from freecad_voxinspect.results import entry_limits, limits_text
+from freecad_voxinspect.results import optional_number as _num
 
 GEOMETRIC = frozenset(_PLAN_GEOMETRIC)
 CSV_HEADER = ("cavity", "characteristic", "value", "lower_limit", "upper_limit", "verdict", "uncertainty", "reason")
@@ -230,16 +231,6 @@ def band_position(value: float | None, lower: float | None, upper: float | None,
     if lower is not None and lower != 0:
         return 1.0 - (value - lower) / abs(lower)
     return None
-
-
-def _num(x) -> float | None:
-    if x is None or x == "":
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _characteristic_defs(outcomes: Sequence[CavityOutcome]) -> list:
