@@ -5,7 +5,8 @@ plus that face's nominal parameters (``FacePoints``); output: a ``Measurement`` 
 uncertainty U (k = 2), points used, every method's result, or no value and the reason).
 ``measure_characteristic`` dispatches on the characteristic's kind to the modules below:
 
-distance.py (Chapter 5 §2.1 methods) · size.py (ISO 14405-1) · form.py (flatness, straightness,
+distance.py (Chapter 5 §2.1 methods) · depth.py (hole depth plane to drill point / countersink) · size.py
+(ISO 14405-1; torus radius) · form.py (flatness, straightness,
 roundness, cylindricity) · orientation.py (parallelism, perpendicularity, angularity, angle) ·
 position.py (position, surface profile, coaxiality, runout) · uncertainty.py (the U model) — on top of fitting.py (LS
 features), filtering.py (noise filter for zones) and zone.py (Chebyshev LP). extended.py dispatches symmetry.py,
@@ -20,6 +21,7 @@ import numpy as np
 from freecad_voxinspect.common.vocabulary import ALIASES as _PLAN_ALIASES
 from freecad_voxinspect.common.vocabulary import CHARACTERISTICS, LOOSE_ALIASES, normalise_kind
 from freecad_voxinspect.measure.bonus import with_material_condition
+from freecad_voxinspect.measure.depth import hole_depth
 from freecad_voxinspect.measure.distance import distance
 from freecad_voxinspect.measure.extended import dispatch as dispatch_extended
 from freecad_voxinspect.measure.extended import dispatch_context
@@ -27,7 +29,8 @@ from freecad_voxinspect.measure.form import cylindricity, flatness, roundness, s
 from freecad_voxinspect.measure.orientation import angle, orientation
 from freecad_voxinspect.measure.position import coaxiality, position, profile, runout
 from freecad_voxinspect.measure.result import FacePoints, Measurement, not_measured
-from freecad_voxinspect.measure.size import size
+from freecad_voxinspect.measure.size import size, torus_radius
+from freecad_voxinspect.measure.sphere_cone import cone_diameter
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U
 
 __all__ = ["FacePoints", "Measurement", "measure_characteristic", "KINDS", "INSTRUMENT_U"]
@@ -72,6 +75,12 @@ def _measure(kind: str, features: list, datums: dict, nominal: float | None, rng
     if extended is not None:
         return extended
     first = features[0]
+    if k in ("diameter", "radius") and first.kind == "cone":  # a taper's / countersink's Ø at its gauge plane
+        return cone_diameter(first, nominal, k == "radius", instrument)
+    if k == "radius" and first.kind == "torus":  # a fillet's or round's R: the tube radius
+        return torus_radius(first, False, instrument)
+    if k == "distance" and any(f.kind == "cone" for f in features) and any(f.kind == "plane" for f in features):
+        return hole_depth(features, nominal, instrument)  # ↧ of a drill point / countersink from a plane
     want = _KIND_OF_FACE.get(k)
     if want and first.kind != want:
         return not_measured(f"{k} needs a {'cylindrical' if want == 'cylinder' else 'planar'} face "

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from freecad_voxinspect.measure.fitting import cylinder_surface
-from freecad_voxinspect.measure.result import FacePoints, Measurement, as_points, fnum, guarded
+from freecad_voxinspect.measure.result import Degenerate, FacePoints, Measurement, as_points, fnum, guarded
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U, expanded
 from freecad_voxinspect.measure.zone import cylinder_zone
 
@@ -66,3 +66,78 @@ def diameter(face: FacePoints, instrument: float = INSTRUMENT_U, method: str = "
 def radius(face: FacePoints, instrument: float = INSTRUMENT_U, method: str = "least_squares") -> Measurement:
     """Radius (mm) of a cylindrical face."""
     return size(face, True, instrument, method)
+
+
+# ------------------------------------------------------------------------------------------------ torus
+MIN_TUBE_ARC = 20.0
+"""A torus radius needs the points to span at least this arc (degrees) of the tube's cross-section circle: a
+narrower strip does not determine the tube radius (a fillet's radius is its tube radius)."""
+
+
+def _tube_coords(params: dict, pts: np.ndarray) -> tuple:
+    """(tube angle φ in degrees, residual) of points about a torus (centre, axis, major_radius, minor_radius)."""
+    from freecad_voxinspect.primitives.revolution import meridian
+
+    h, rho = meridian(pts, np.asarray(params["centre"], float), np.asarray(params["axis"], float))
+    phi = np.degrees(np.arctan2(h, rho - float(params["major_radius"])))
+    return phi, np.hypot(rho - float(params["major_radius"]), h) - float(params["minor_radius"])
+
+
+@guarded
+def torus_radius(face: FacePoints, as_diameter: bool = False, instrument: float = INSTRUMENT_U) -> Measurement:
+    """Radius (or diameter) of a toroidal face — a fillet or a round edge of a revolved part, dimensioned R on the
+    drawing: the minor (tube) radius of the geometric LS torus (``primitives/torus.py``, started from the nominal
+    centre/axis/radii), as ISO 14405-1's LS (GG) size applied to the tube's cross-section circle. A robust loop
+    drops isolated points beyond 4·1.4826·MAD. Standard uncertainty of r from the covariance of the solve's
+    parameters at the minimum (centre 3, axis tilt 2, R, r). Not measured when the points span less than
+    MIN_TUBE_ARC of the tube circle (the radius is then undetermined)."""
+    from freecad_voxinspect.common.arrays import orthonormal_frame
+    from freecad_voxinspect.measure.primitive_fits import _cov, _forward_jacobian
+    from freecad_voxinspect.primitives import torus as torus_kernel
+    from freecad_voxinspect.primitives.revolution import meridian, tilted
+
+    if face.kind != "torus":
+        raise Degenerate(f"a torus radius needs a toroidal face ({face.name} is a {face.kind})")
+    pts = as_points(face, 12, "a torus")
+    p = face.params
+    guess = {"centre": np.asarray(p.get("center", p.get("centre")), float), "axis": np.asarray(p["axis"], float),
+             "major_radius": float(p["major_radius"]), "minor_radius": float(p["minor_radius"])}
+    outliers = 0
+    for _ in range(3):
+        kf = torus_kernel.fit(pts, guess=guess, max_points=max(len(pts), 1))
+        if not kf.ok:
+            raise Degenerate(f"{face.name}: the torus fit failed ({kf.reason})")
+        res = kf.residuals(pts)
+        mad = float(np.median(np.abs(res - np.median(res)))) * 1.4826
+        keep = np.abs(res) <= max(4 * mad, 1e-9)
+        if keep.all() or keep.sum() < 12:
+            break
+        outliers += int((~keep).sum())
+        pts, guess = pts[keep], kf.params
+    prm = kf.params
+    phi, res = _tube_coords(prm, pts)
+    t = np.sort(np.radians(phi))
+    gaps = np.diff(np.concatenate([t, t[:1] + 2 * np.pi]))
+    arc = float(np.degrees(2 * np.pi - gaps.max())) if len(t) > 1 else 0.0
+    if arc < MIN_TUBE_ARC:
+        raise Degenerate(f"{face.name}: the points span {arc:.1f}° of the tube's section only (at least "
+                         f"{MIN_TUBE_ARC:.0f}° needed): the torus radius is undetermined")
+    c0, u0 = np.asarray(prm["centre"], float), np.asarray(prm["axis"], float)
+    e1, e2 = orthonormal_frame(u0)
+
+    def geometry(x):
+        u = tilted(u0, x[0], x[1], (e1, e2))
+        h, rho = meridian(pts, c0 + x[2] * e1 + x[3] * e2 + x[4] * u0, u)
+        return np.hypot(rho - x[5], h) - x[6]
+
+    x_min = np.array([0.0, 0.0, 0.0, 0.0, 0.0, float(prm["major_radius"]), float(prm["minor_radius"])])
+    sigma, cov = _cov(geometry(x_min), _forward_jacobian(geometry, x_min), len(pts), 7)
+    r_u = float(np.sqrt(max(cov[6, 6], 0.0)))
+    if not np.isfinite(r_u) or r_u > 0.25 * float(prm["minor_radius"]):
+        raise Degenerate(f"{face.name}: the points do not determine the torus radius (u = {r_u:.3g} mm)")
+    f = 2.0 if as_diameter else 1.0
+    value = f * float(prm["minor_radius"])
+    methods = {"least_squares": value, "minor_radius": float(prm["minor_radius"]),
+               "major_radius": float(prm["major_radius"]), "tube_arc_deg": arc, "rms": fnum(sigma),
+               "outliers": outliers, "center": [float(v) for v in c0], "axis": [float(v) for v in u0]}
+    return Measurement(value, expanded(f * r_u, instrument), len(pts), methods)

@@ -89,6 +89,59 @@ def cone_angle(face: FacePoints, nominal: float | None = None, instrument: float
     return Measurement(value, expanded(u_fit, inst), len(surf.points), methods)
 
 
+STATION_SLACK = 0.5
+"""How far (mm, or 10 % of the points' axial span if more) beyond the points' axial extent a cone's gauge station may
+lie: the matching leaves a margin along the face's edges, and a countersink is dimensioned at its edge."""
+
+
+@guarded
+def cone_diameter(face: FacePoints, nominal: float | None, as_radius: bool = False,
+                  instrument: float = INSTRUMENT_U) -> Measurement:
+    """Diameter (or radius) of a conical face as a drawing dimensions it (ASME Y14.5-2018 §5.9 / ISO 3040: a basic
+    diameter of a taper at a gauge plane; a countersink's diameter at its edge): the diameter of the LS cone in the
+    gauge plane — the plane ⊥ the measured axis through the point of the nominal axis where the nominal cone has
+    the dimension's nominal diameter (its station z_g = (D/2)/tan α from the nominal apex). On the perfect part
+    this reproduces the nominal exactly wherever the drawing puts the gauge plane (FTC-06's reference Ø1.000 of
+    the tapers G and H sits mid-face); on a real part a cone too deep or too wide shows at that fixed station, as
+    with a ring gauge. Not measured without a nominal, or when the station is off the face (the nominal is not a
+    diameter of this cone: not the feature the callout means). U from the cone's covariance (radius, half angle
+    at the station)."""
+    if face.kind != "cone":
+        raise Degenerate(f"a cone diameter needs a conical face ({face.name} is a {face.kind})")
+    if nominal is None or not math.isfinite(float(nominal)) or float(nominal) <= 0:
+        raise Degenerate(f"{face.name}: a cone's diameter needs the nominal to place its gauge plane")
+    f = 1.0 if as_radius else 2.0
+    r_nom = float(nominal) / f
+    pts = as_points(face, 20, "a cone")
+    axis0 = np.asarray(face.params["axis"], float)
+    axis0 = axis0 / np.linalg.norm(axis0)
+    apex0 = np.asarray(face.params["apex"], float)
+    alpha0 = float(face.params["half_angle"])
+    z_g = r_nom / math.tan(alpha0)
+    zp = (pts - apex0) @ axis0
+    slack = max(STATION_SLACK, 0.1 * float(np.ptp(zp)))
+    if not zp.min() - slack <= z_g <= zp.max() + slack:
+        lo, hi = f * zp.min() * math.tan(alpha0), f * zp.max() * math.tan(alpha0)
+        raise Degenerate(f"{face.name}: the nominal {nominal:.6g} mm is not a {'radius' if as_radius else 'diameter'}"
+                         f" of this cone (its points span {lo:.4g}–{hi:.4g} mm): not the feature the callout means")
+    surf = cone_surface(pts, face.params, face.name)
+    fit = surf.fit
+    gauge = apex0 + axis0 * z_g
+    s = float((gauge - fit.center) @ fit.axis)
+    tan_a, sec2 = math.tan(fit.half_angle), 1.0 / math.cos(fit.half_angle) ** 2
+    r_s = fit.radius + s * tan_a
+    if r_s <= 0:
+        raise Degenerate(f"{face.name}: the gauge plane lies beyond the measured cone's apex")
+    c = fit.cov
+    var = c[4, 4] + (s * sec2) ** 2 * c[5, 5] + 2 * s * sec2 * c[4, 5]
+    z = (surf.points - fit.center) @ fit.axis
+    methods = {"least_squares": f * r_s, "gauge_station": float(z_g), "gauge_point": [float(v) for v in gauge],
+               "at_small_end": f * float(fit.radius + z.min() * tan_a),
+               "at_large_end": f * float(fit.radius + z.max() * tan_a),
+               "half_angle_deg": math.degrees(fit.half_angle), "rms": fnum(fit.sigma), "outliers": surf.outliers}
+    return Measurement(f * r_s, expanded(f * math.sqrt(max(var, 0.0)), instrument), len(surf.points), methods)
+
+
 @guarded
 def sphere_position(face: FacePoints, datums: list, instrument: float = INSTRUMENT_U) -> Measurement:
     """Position (mm, diameter of the spherical zone SØt, ISO 1101 §18.13 / ASME Y14.5-2018 §10.6) of a sphere's

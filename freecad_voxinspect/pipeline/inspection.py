@@ -22,6 +22,7 @@ from freecad_voxinspect.common.vocabulary import ALIGN_MODES
 from freecad_voxinspect.register.match import match_faces
 from freecad_voxinspect.measure import INSTRUMENT_U, FacePoints, measure_characteristic
 from freecad_voxinspect.measure.bonus import material_condition, zone_limit
+from freecad_voxinspect.measure.depth import hole_depth_instance
 from freecad_voxinspect.measure.features import (
     DRAFT,
     drafted_distance,
@@ -204,6 +205,10 @@ def _pairs(ch, nominal: Nominal, lo: float, hi: float) -> tuple:
     grouped into features and paired. A distance keeps only the pairs whose CAD distance is the dimension's
     (so a callout is never evaluated on two pieces of one plane, or on the wrong faces)."""
     kind = ch.characteristic
+    if kind == "distance" and ch.sides:  # a hole's depth: a plane to its drill point / countersink (measure/depth.py)
+        depth = hole_depth_instance([_groups(nominal, s) for s in ch.sides], nominal.face, _window(ch, lo, hi))
+        if depth is not None:
+            return depth
     if ch.sides:
         s1, s2 = _groups(nominal, ch.sides[0]), _groups(nominal, ch.sides[1])
         cands = [(a, b) for a in s1 for b in s2]
