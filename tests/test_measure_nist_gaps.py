@@ -1,7 +1,8 @@
 """Characteristics of real NIST AP242 PMI that were "not measured" on a perfect scan (#11): the diameter of a cone
 face (at its gauge plane), the depth of a hole to its drill point (plane to cone and bore), the radius of a torus
 face (a fillet / round: its tube radius). Synthetic points on exact surfaces, plus one check on NIST FTC-06's own
-PMI and CAD geometry (exact surface samples, no scan) that the definitions reproduce the drawing's nominals."""
+PMI and CAD geometry (exact surface samples, no scan) that the definitions reproduce the drawing's nominals, and
+that its reference distance between two datum target lines on non-parallel planes is reported as the targets'."""
 
 from __future__ import annotations
 
@@ -160,7 +161,7 @@ def test_ftc06_pmi_nominals_reproduced_from_the_cad_geometry():
     """FTC-06's reference Ø1.000 of the tapers (D17, D18) and ↧ .50 of the drilled holes (D23, D24), evaluated on
     exact samples of the CAD's own faces: the definitions give the drawing's nominals."""
     from freecad_voxinspect.nominal.sampling import sample_surface
-    from freecad_voxinspect.pipeline.inspection import characteristic_instances
+    from freecad_voxinspect.pipeline.inspection import _datum_target_dimension, characteristic_instances
     from freecad_voxinspect.plan.ap242 import read_ap242
     from freecad_voxinspect.plan.model import absolute_limits
     from freecad_voxinspect.workbench.app.shapes import load_nominal
@@ -188,3 +189,11 @@ def test_ftc06_pmi_nominals_reproduced_from_the_cad_geometry():
     p, c, b = (nominal.face(n).params for n in ("Face126", "Face19", "Face21"))
     d = nominal_depth(p, c, b)
     assert abs(d["full_diameter"] - 12.7) < 1e-4 and abs(d["apex"] - 14.6077) < 1e-3
+    # D21/D22, the reference (1.106) between the faces of each V (planes 50° apart): the distance of the datum
+    # target lines J1–J2 / K1–K2 on them — the gauge's basic target locations, nothing on the part (info)
+    for cid, pair in (("D21", {"J1", "J2"}), ("D22", {"K1", "K2"})):
+        instances, why, _ = characteristic_instances(chars[cid], nominal, *absolute_limits(chars[cid]))
+        assert instances == [] and "no single CAD distance" in why
+        name, why = _datum_target_dimension(chars[cid], plan)
+        assert set(name.split("-")) == pair and "nothing on the part to measure" in why
+    assert _datum_target_dimension(chars["D23"], plan) == ("", "")

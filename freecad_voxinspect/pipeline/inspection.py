@@ -346,6 +346,16 @@ def _datum_target_dimension(ch, plan) -> tuple:
                 size = " × ".join(f"{s:g}" for s in t.size)
                 return t.name, (f"defines datum target {t.name} ({t.kind} {size} mm on {', '.join(sorted(on))}): a "
                                 "theoretically exact size of the target area, nothing on the part to measure")
+    # a distance between two targets, one on each side (FTC-06's (1.106) between the target lines J1, J2 on the
+    # faces of a V): the targets' basic locations, the gauge's, not the part's (ASME Y14.5 §7.24.6)
+    sides = [set(side) for side in (ch.sides or ())]
+    tg = [t for d in getattr(plan, "datums", ()) for t in d.targets if t.point is not None]
+    for a in (t for t in tg if len(sides) == 2 and sides[0] & set(t.features)):
+        for b in (t for t in tg if sides[1] & set(t.features) and t is not a):
+            if abs(math.dist(a.point, b.point) - ch.nominal) <= 1e-3:
+                return f"{a.name}-{b.name}", (f"locates datum targets {a.name} and {b.name} ({a.kind}s on "
+                                              f"{', '.join(sorted(sides[0] | sides[1]))}) {ch.nominal:g} mm apart: "
+                                              "theoretically exact target locations, nothing on the part to measure")
     return "", ""
 
 
