@@ -139,6 +139,8 @@ def test_hole_depth_to_the_apex_when_the_nominal_is_the_point_depth():
     rng = np.random.default_rng(7)
     m = measure_characteristic("distance", _hole(rng, with_bore=False), {}, 14.6)
     assert m.methods["definition"] == "apex" and abs(m.value - 14.6077) < 0.01
+    other = measure_characteristic("distance", _hole(rng), {}, 20.0)  # neither CAD depth: never guessed
+    assert not other.measured and "not the features the dimension means" in other.reason
 
 
 def test_hole_depth_instance_pairs_the_plane_with_the_whole_hole():

@@ -114,6 +114,8 @@ def test_location_sides_match_the_cad_where_it_has_a_distance(nist):
                 for inst in e.get("instances") or [e]:
                     if inst["value"] is not None:
                         assert inst["value"] == pytest.approx(ch.nominal, abs=max(0.02, (ch.upper or 0)))
+            elif "datum_target" in chars[ch.id]["methods"]:  # between two datum targets (FTC-06 D21/D22): info
+                assert chars[ch.id]["verdict"] == "info" and ch.informational
             else:
                 assert chars[ch.id]["verdict"] == "not measured" and chars[ch.id]["reason"] == reason
     assert checked >= 8

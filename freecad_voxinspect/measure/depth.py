@@ -34,6 +34,10 @@ COAXIAL = math.radians(1.0)
 """A cylinder belongs to the hole of a cone when their axes are within this angle and 1 % of the radius apart."""
 
 
+DEFINITION_SLACK = 0.02
+"""The definition's CAD depth must be the nominal within 2 % (a drawing's rounding), else nothing is measured."""
+
+
 def _u(v) -> np.ndarray:
     v = np.asarray(v, float)
     return v / np.linalg.norm(v)
@@ -97,6 +101,10 @@ def hole_depth(features: list, nominal: float | None, instrument: float = INSTRU
     if nominal is None:
         raise Degenerate(f"a hole depth from {plane.name} to {cone.name} needs the nominal to pick its definition")
     definition = min(nominals, key=lambda k: abs(nominals[k] - float(nominal)))
+    if abs(nominals[definition] - float(nominal)) > DEFINITION_SLACK * max(1.0, abs(float(nominal))):
+        shown = ", ".join(f"{k.replace('_', ' ')} {v:.6g} mm" for k, v in nominals.items())
+        raise Degenerate(f"no depth from {plane.name} to the hole of {cone.name} is {float(nominal):.6g} mm in the "
+                         f"CAD ({shown}): not the features the dimension means")
     sp = plane_surface(as_points(plane, 3, "a plane"), plane.params.get("normal"), plane.name)
     sc = cone_surface(as_points(cone, 20, "a cone"), cone.params, cone.name)
     pl, co = sp.fit, sc.fit
