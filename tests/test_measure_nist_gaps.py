@@ -159,17 +159,14 @@ def test_hole_depth_instance_pairs_the_plane_with_the_whole_hole():
 # ------------------------------------------------------------------------------------------ NIST FTC-06
 @pytest.mark.freecad
 @pytest.mark.skipif(not (NIST / "nist_ftc_06_asme1_ap242-e1.stp").is_file(), reason="NIST PMI files not present")
-def test_ftc06_pmi_nominals_reproduced_from_the_cad_geometry():
+def test_ftc06_pmi_nominals_reproduced_from_the_cad_geometry(nist_part):
     """FTC-06's reference Ø1.000 of the tapers (D17, D18) and ↧ .50 of the drilled holes (D23, D24), evaluated on
     exact samples of the CAD's own faces: the definitions give the drawing's nominals."""
     from freecad_voxinspect.nominal.sampling import sample_surface
     from freecad_voxinspect.pipeline.inspection import _datum_target_dimension, characteristic_instances
-    from freecad_voxinspect.plan.ap242 import read_ap242
     from freecad_voxinspect.plan.model import absolute_limits
-    from freecad_voxinspect.workbench.app.shapes import load_nominal
 
-    path = NIST / "nist_ftc_06_asme1_ap242-e1.stp"
-    nominal, plan = load_nominal(path), read_ap242(path)
+    nominal, plan = nist_part(NIST / "nist_ftc_06_asme1_ap242-e1.stp")
     chars = {c.id: c for c in plan.characteristics}
     got = {}
     for cid in ("D17", "D18", "D23", "D24"):
