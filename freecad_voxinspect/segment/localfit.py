@@ -111,3 +111,29 @@ def aggregate(fits: LocalFits, labels: np.ndarray, n_labels: int) -> tuple:
             s = np.bincount(lab, weights=n * (fits.covariance[ok, a, b] + d[:, a] * d[:, b]), minlength=n_labels)
             cov[:, a, b] = cov[:, b, a] = s / safe
     return total, centre, cov
+
+
+ISOTROPIC = 0.2           # a dense voxel whose smallest eigenvalue is this share of its largest fills a volume …
+NOISE_SHARE = 0.5         # … and a cloud with this share of its points in such voxels …
+NOISE_MIN_VOXELS = 1000   # … over at least this many dense voxels is volume-filling noise
+
+
+def noise_voxels(fits: LocalFits) -> np.ndarray | None:
+    """Voxels of a cloud drowned in volume-filling noise (outliers spread through the part's box), or None.
+
+    A surface seen in a voxel is flat or at most curved or edged: its smallest eigenvalue is far below its
+    largest (a plane ~σ²/h², a cylinder of radius r ≥ h ~(h/8r)², an edge voxel < 0.2). A voxel filled with
+    uniform noise is isotropic (λ₁ ≈ λ₃). Only corner voxels of a surface come near that, a few per cent of a
+    fine grid (the latching lever: 0.3–1.6 %); a cloud with ≥ ``NOISE_SHARE`` of its points in isotropic voxels
+    over ≥ ``NOISE_MIN_VOXELS`` dense voxels is noise-dominated (the lever plus 9× uniform outliers: 85 %), and
+    its isotropic voxels (True) take no part in the point-level region growing: a growth would otherwise walk
+    from noise point to noise point through the whole box. Coarse grids (sparse clouds: a few hundred voxels,
+    each holding corners and curves) are never judged so: None."""
+    dense = ~fits.sparse
+    if int(dense.sum()) < NOISE_MIN_VOXELS:
+        return None
+    w = fits.eigenvalues
+    iso = dense & (w[:, 0] >= ISOTROPIC * w[:, 2])
+    if fits.count[iso].sum() < NOISE_SHARE * fits.count.sum():
+        return None
+    return iso

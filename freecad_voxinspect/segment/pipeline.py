@@ -35,7 +35,7 @@ from freecad_voxinspect.segment.cylinders import detect_cylinders
 from freecad_voxinspect.common.errors import SegmentationError, VoxInspectError
 from freecad_voxinspect.common.arrays import orthonormal_frame as orthonormal_basis
 from freecad_voxinspect.primitives.cylinder import axis_distances
-from freecad_voxinspect.segment.localfit import local_fits
+from freecad_voxinspect.segment.localfit import local_fits, noise_voxels
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
 from freecad_voxinspect.segment.remainder import absorb_into_cones, detect_remainder
 from freecad_voxinspect.segment.refine import Surface, assign_points, grow_smooth, merge_surfaces, refit, voxel_label_counts
@@ -175,6 +175,9 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     t = lap("local_fits", t)
     progress(0.3, "threshold")
     dense = ~fits.sparse
+    noise = noise_voxels(fits)   # None unless the cloud is drowned in volume-filling noise
+    if noise is not None:   # its voxels are no surface's: neither planar nor curved, and tell nothing of σ
+        dense &= ~noise
     if not dense.any():
         raise SegmentationError(f"every voxel holds fewer than 6 points (grid {grid.shape}); use coarser voxels")
     thr = iterative_threshold(fits.variance[dense], first_bins=bins)
@@ -231,7 +234,7 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     if second_pass:
         progress(0.85, "second pass")
         labels, surfaces, seeds = _second_pass(work, labels, surfaces, seeds, wgrid, l2, bins, sigma, min_work,
-                                               rng, density=density)
+                                               rng, density=density, noise=noise)
         t = lap("second_pass", t)
     labels, surfaces = merge_surfaces(work, labels, wgrid, surfaces, sigma, l2)
     # final pass on every point (in voxel order: contiguous gathers and writes): each voxel is owned by the
@@ -242,8 +245,9 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     if len(work) < len(points):  # pieces of a face that touch only through points the work set skipped
         labels, surfaces = merge_surfaces(sorted_points, labels, sgrid, surfaces, sigma, l2)
     t = lap("final_pass", t)
-    if np.mean(labels < 0) > GROW_TRIGGER or _has_form(labels, surfaces, sigma, min_points):
-        # faces with form deviation beyond 3σ (bowed, real shells)
+    if noise is None and (np.mean(labels < 0) > GROW_TRIGGER or _has_form(labels, surfaces, sigma, min_points)):
+        # faces with form deviation beyond 3σ (bowed, real shells); not in a cloud drowned in volume-filling
+        # noise: its residual field is noise everywhere, a growth would walk through the whole box
         progress(0.9, "smooth faces")
         for _ in range(GROW_PASSES):  # a grown face, refit, may reach the facets it did not reach yet
             grown = grow_smooth(sorted_points, labels, surfaces, sigma, max(min_points, int(0.01 * len(points))))
@@ -270,15 +274,19 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     if remainder and np.mean(labels < 0) > REMAINDER_TRIGGER:
         progress(0.95, "cones, spheres, tori")
         first_new = len(clusters)
-        for r in detect_remainder(points, np.flatnonzero(labels < 0), sigma,
+        rest = labels < 0
+        if noise is not None:   # unassigned points in volume-filling noise are no surface's
+            rest &= ~noise[grid.point_voxel]
+        for r in detect_remainder(points, np.flatnonzero(rest), sigma,
                                   max(min_points, int(REMAINDER_MIN_SHARE * len(points)))):
             clusters.append(_remainder_cluster(len(clusters), r))
             labels[r.points] = clusters[-1].id
         clusters, labels = _merge_new_planes(points, clusters, labels, first_new, sigma, l2)
         t = lap("remainder", t)
         # what the remainder could not place whole: a cylinder found in pieces, fillets between planes
-        clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points)
-        clusters, labels = absorb_into_cones(points, clusters, labels, sigma, min_points)
+        available = None if noise is None else ~noise[grid.point_voxel]
+        clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points, available)
+        clusters, labels = absorb_into_cones(points, clusters, labels, sigma, min_points, available)
         t = lap("absorb_curved", t)
         clusters, labels = _add_fillets(points, clusters, labels, sigma, min_points)
         t = lap("fillets", t)
@@ -350,13 +358,15 @@ def _spacing(p: np.ndarray) -> float:
     return float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) / np.sqrt(step)
 
 
-def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: float, min_points: int) -> tuple:
+def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: float, min_points: int,
+                           available: np.ndarray | None = None) -> tuple:
     """A cylinder found in pieces (a boss joined to a rib: one cylinder strip and a ring of flat facets, each
     within 2σ of its own plane): every smaller plane or cylinder cluster of which ≥ ``ABSORB_SHARE`` of the
     points lie within 3·max(rms, σ) of a cylinder cluster, and that comes within ``ABSORB_GAP`` point spacings
     of it, joins it; the cylinder is refit on the union (largest cylinder first, repeated while pieces join)
     and keeps the union's points within 3·max(rms, σ) of the refit (the rest are left unassigned). Unassigned
-    points on the cylinder and next to its points join it too (they bridge to pieces that do not touch it)."""
+    points on the cylinder and next to its points join it too (they bridge to pieces that do not touch it), of
+    those ``available`` (bool per point, optional: not in volume-filling noise)."""
     from scipy.spatial import cKDTree
 
     from freecad_voxinspect.primitives.cylinder import fit_cylinder
@@ -387,7 +397,7 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
                 if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" or rough else ABSORB_SHARE):
                     pieces.append((o.id, po))
             # and the unassigned points on it next to it (they bridge to pieces that do not touch it)
-            free = np.flatnonzero(labels < 0)
+            free = np.flatnonzero(labels < 0 if available is None else (labels < 0) & available)
             free = free[np.abs(axis_distances(points[free], c.axis_point, c.axis) - c.radius) <= tol]
             if not pieces and len(free) < max(1, ABSORB_FREE * len(own)):
                 break   # (the proximity test below only removes candidates)
@@ -652,10 +662,15 @@ def _majority_owner(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> np.
     return owner
 
 
-def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng, density=1.0):
+def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng, density=1.0,
+                 noise=None):
     """Segment the leftover points at half the voxel size (of a cloud ``density`` times as dense: a thinned work
-    set gets proportionally larger voxels); new clusters join the surfaces (see docstring)."""
-    rest = np.flatnonzero(labels < 0)
+    set gets proportionally larger voxels); new clusters join the surfaces (see docstring). The points of
+    ``noise`` voxels (``localfit.noise_voxels``, optional) are no leftovers."""
+    rest = labels < 0
+    if noise is not None:
+        rest &= ~noise[grid.point_voxel]
+    rest = np.flatnonzero(rest)
     if len(rest) < max(3 * min_points, 0.002 * len(points)):
         return labels, surfaces, seeds
     sub = points[rest]
