@@ -83,10 +83,13 @@ def best_model(points: np.ndarray, normals: np.ndarray, sigma: float) -> tuple:
                 break
             res = fit.residuals(points)
             scale = max(mad_scale(res), sigma)
-            sel = np.flatnonzero(np.abs(res) <= 3.0 * scale)[::step]
-            if len(sel) < 12:
+            trimmed = np.flatnonzero(np.abs(res) <= 3.0 * scale)[::step]
+            if len(trimmed) < 12:
                 fit = None
                 break
+            if np.array_equal(trimmed, sel):
+                break   # a fixed point: every further round would fit these points again, to this fit
+            sel = trimmed
         if fit is None or not fit.ok:
             continue
         res = fit.residuals(points)
@@ -172,6 +175,8 @@ def seeded_surfaces(p: np.ndarray, normals: np.ndarray, sigma: float, min_points
 
     out = []
     idx = np.arange(len(p))
+    patch_fits = {}   # (seed, patch) in indices of ``p`` → its acceptable fits: a patch the last extraction
+    #                   left untouched is met again in a later round (the kernels are deterministic)
     for _ in range(SEED_ROUNDS):
         if len(idx) < max(min_points, PATCH):
             break
@@ -181,12 +186,13 @@ def seeded_surfaces(p: np.ndarray, normals: np.ndarray, sigma: float, min_points
         best = None
         for s in np.linspace(0, len(q) - 1, min(SEEDS, len(q))).astype(int):
             _, nb = tree.query(q[s], k=PATCH)
-            got = []
-            for kind in SEED_KINDS:
-                f = fit_primitive(kind, q[nb], normals=nq[nb])
-                if not f.ok or f.rms > 2.0 * sigma:
-                    continue
-                got.append((int(np.count_nonzero(np.abs(f.residuals(q[ev])) <= 3.0 * sigma)), kind, f))
+            key = (int(idx[s]), idx[nb].tobytes())
+            fits = patch_fits.get(key)
+            if fits is None:
+                fits = [f for f in (fit_primitive(kind, q[nb], normals=nq[nb]) for kind in SEED_KINDS)
+                        if f.ok and f.rms <= 2.0 * sigma]
+                patch_fits[key] = fits
+            got = [(int(np.count_nonzero(np.abs(f.residuals(q[ev])) <= 3.0 * sigma)), f.kind, f) for f in fits]
             if not got:
                 continue
             pick = got[0]
