@@ -87,3 +87,30 @@ def test_draft_box_walls_are_single_planes(part_shape, part_nominal):
     assert len(walls) == 4
     low = {k: round(ious[f][1], 3) for k, f in walls.items() if ious[f][1] < 0.95}
     assert not low, f"drafted walls with IoU < 0.95: {low}"
+
+
+def test_volume_noise_stays_unlabelled_and_clean_clouds_are_not_judged_noisy(part_nominal):
+    """A scan drowned in 9× as many outliers spread uniformly through the part's box: its isotropic voxels are
+    judged volume-filling noise, and the growth and the remainder no longer walk through the box (before, one
+    cylinder took 99.6 % of the cloud); ≥ 95 % of the outliers stay unassigned and no cluster holds more points
+    than the part's scan. The clean scan and the bowed plate (whose growth that must not touch) are not judged
+    noisy: their segmentation takes the unchanged path."""
+    from freecad_voxinspect.cloud.virtualscan import virtual_scan
+    from freecad_voxinspect.segment.localfit import local_fits, noise_voxels
+    from freecad_voxinspect.segment.pipeline import segment
+    from freecad_voxinspect.segment.voxel import voxelize
+
+    def judged_noisy(p):
+        return noise_voxels(local_fits(p, voxelize(p, "auto"))) is not None
+
+    scan = virtual_scan(part_nominal("latching_lever"), spacing=0.3, seed=31, sigma=SIGMA, outlier_fraction=0.0015,
+                        misalign=True)
+    p = scan.points
+    assert not judged_noisy(p)
+    assert not judged_noisy(bowed_plate(0.5)[0])
+    rng = np.random.default_rng(0)
+    noisy = np.vstack([p, rng.uniform(p.min(axis=0), p.max(axis=0), (9 * len(p), 3))])
+    assert judged_noisy(noisy)
+    seg = segment(noisy, seed=0)
+    assert np.mean(seg.labels[len(p):] < 0) >= 0.95
+    assert max((len(c.points) for c in seg.clusters), default=0) <= len(p)

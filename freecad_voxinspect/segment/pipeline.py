@@ -205,7 +205,8 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     work, wgrid = (sorted_points, sgrid) if stride <= 1 else _work_set(sorted_points, grid, stride)
     density = len(work) / len(points)
     min_work = max(10, int(round(min_points * density)))  # point-count thresholds on the work set
-    labels = assign_points(work, wgrid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=work)
+    labels = _unless_noise(assign_points(work, wgrid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=work),
+                           wgrid, noise)
     t = lap("plane_points", t)
     progress(0.55, "cylinders")
     curved = dense & (owner < 0)
@@ -228,7 +229,7 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         owner[c.voxels] = len(surfaces)
         surfaces.append(Surface("cylinder", c.axis, c.center, c.radius, c.rms))
         seeds.append(c.voxels)
-    labels = assign_points(work, wgrid, owner, surfaces, sigma, sorted_points=work)
+    labels = _unless_noise(assign_points(work, wgrid, owner, surfaces, sigma, sorted_points=work), wgrid, noise)
     surfaces = refit(work, labels, surfaces)
     t = lap("refine", t)
     if second_pass:
@@ -241,6 +242,7 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     # surface most of its work points joined, all surfaces compete again
     labels = assign_points(sorted_points, sgrid, _majority_owner(wgrid, labels, len(surfaces)), surfaces, sigma,
                            sorted_points=sorted_points)
+    labels = _unless_noise(labels, sgrid, noise)
     surfaces = refit(sorted_points, labels, surfaces)
     if len(work) < len(points):  # pieces of a face that touch only through points the work set skipped
         labels, surfaces = merge_surfaces(sorted_points, labels, sgrid, surfaces, sigma, l2)
@@ -271,28 +273,33 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     if remainder:
         clusters, labels = _release_curved(points, clusters, labels, sigma)
         t = lap("release_curved", t)
-    if remainder and np.mean(labels < 0) > REMAINDER_TRIGGER:
+    if remainder and noise is None and np.mean(labels < 0) > REMAINDER_TRIGGER:
+        # (not in a cloud drowned in volume-filling noise: what the planes and cylinders leave there is noise)
         progress(0.95, "cones, spheres, tori")
         first_new = len(clusters)
-        rest = labels < 0
-        if noise is not None:   # unassigned points in volume-filling noise are no surface's
-            rest &= ~noise[grid.point_voxel]
-        for r in detect_remainder(points, np.flatnonzero(rest), sigma,
+        for r in detect_remainder(points, np.flatnonzero(labels < 0), sigma,
                                   max(min_points, int(REMAINDER_MIN_SHARE * len(points)))):
             clusters.append(_remainder_cluster(len(clusters), r))
             labels[r.points] = clusters[-1].id
         clusters, labels = _merge_new_planes(points, clusters, labels, first_new, sigma, l2)
         t = lap("remainder", t)
         # what the remainder could not place whole: a cylinder found in pieces, fillets between planes
-        available = None if noise is None else ~noise[grid.point_voxel]
-        clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points, available)
-        clusters, labels = absorb_into_cones(points, clusters, labels, sigma, min_points, available)
+        clusters, labels = _absorb_into_cylinders(points, clusters, labels, sigma, min_points)
+        clusters, labels = absorb_into_cones(points, clusters, labels, sigma, min_points)
         t = lap("absorb_curved", t)
         clusters, labels = _add_fillets(points, clusters, labels, sigma, min_points)
         t = lap("fillets", t)
     timings["total"] = time.perf_counter() - t_start
     progress(1.0, "done")
     return Segmentation(len(points), grid, tuple(clusters), labels, irs, thr, sigma, grid.histogram(), timings)
+
+
+def _unless_noise(labels: np.ndarray, grid: VoxelGrid, noise: np.ndarray | None) -> np.ndarray:
+    """``labels`` (per point of ``grid``) with the points of volume-filling ``noise`` voxels unassigned: within
+    k·σ of a surface by chance, the box is full of them."""
+    if noise is not None:
+        labels[noise[grid.point_voxel]] = -1
+    return labels
 
 
 def _release_curved(points, clusters: list, labels: np.ndarray, sigma: float) -> tuple:
@@ -358,15 +365,13 @@ def _spacing(p: np.ndarray) -> float:
     return float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1])) / np.sqrt(step)
 
 
-def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: float, min_points: int,
-                           available: np.ndarray | None = None) -> tuple:
+def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: float, min_points: int) -> tuple:
     """A cylinder found in pieces (a boss joined to a rib: one cylinder strip and a ring of flat facets, each
     within 2σ of its own plane): every smaller plane or cylinder cluster of which ≥ ``ABSORB_SHARE`` of the
     points lie within 3·max(rms, σ) of a cylinder cluster, and that comes within ``ABSORB_GAP`` point spacings
     of it, joins it; the cylinder is refit on the union (largest cylinder first, repeated while pieces join)
     and keeps the union's points within 3·max(rms, σ) of the refit (the rest are left unassigned). Unassigned
-    points on the cylinder and next to its points join it too (they bridge to pieces that do not touch it), of
-    those ``available`` (bool per point, optional: not in volume-filling noise)."""
+    points on the cylinder and next to its points join it too (they bridge to pieces that do not touch it)."""
     from scipy.spatial import cKDTree
 
     from freecad_voxinspect.primitives.cylinder import fit_cylinder
@@ -397,7 +402,7 @@ def _absorb_into_cylinders(points, clusters: list, labels: np.ndarray, sigma: fl
                 if np.mean(res <= tol) >= (ABSORB_PART if o.type == "cylinder" or rough else ABSORB_SHARE):
                     pieces.append((o.id, po))
             # and the unassigned points on it next to it (they bridge to pieces that do not touch it)
-            free = np.flatnonzero(labels < 0 if available is None else (labels < 0) & available)
+            free = np.flatnonzero(labels < 0)
             free = free[np.abs(axis_distances(points[free], c.axis_point, c.axis) - c.radius) <= tol]
             if not pieces and len(free) < max(1, ABSORB_FREE * len(own)):
                 break   # (the proximity test below only removes candidates)

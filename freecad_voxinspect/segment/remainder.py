@@ -263,14 +263,13 @@ def _spacing(p: np.ndarray) -> float:
 
 
 def absorb_into_cones(points: np.ndarray, clusters: list, labels: np.ndarray, sigma: float,
-                      min_points: int, available: np.ndarray | None = None) -> tuple:
+                      min_points: int) -> tuple:
     """A cone the remainder found in part (a drafted core: its narrow strips look flat or cylindrical within the
     noise and went to plane and cylinder clusters before the remainder saw what was left): every smaller plane,
     cylinder or free-form cluster of which ≥ ``ABSORB_SHARE`` of the points lie within 3·max(rms, σ) of the cone
     joins it whole, and of the others the points within that band that lie nearer the cone than their own
     cluster's surface (a spurious cylinder across the core and a rib) — when they come within ``ABSORB_GAP`` point
-    spacings of the cone's points; so do the unassigned points on it next to it (of those ``available``, bool
-    per point, optional: not in volume-filling noise). The cone is refit
+    spacings of the cone's points; so do the unassigned points on it next to it. The cone is refit
     on the union with the kernel (its previous parameters the first guess) and keeps the points within
     3·max(rms, σ) of the refit, repeated while points join. Returns (clusters, labels); ids stay dense."""
     from dataclasses import replace
@@ -310,7 +309,7 @@ def absorb_into_cones(points: np.ndarray, clusters: list, labels: np.ndarray, si
                 near = tree.query(points[po[on]], k=1, distance_upper_bound=gap)[0] <= gap
                 if near.any():
                     take.append((o.id, po[on]))
-            free = np.flatnonzero(labels < 0 if available is None else (labels < 0) & available)
+            free = np.flatnonzero(labels < 0)
             free = free[np.abs(cone_residuals(guess, points[free])) <= tol]
             if len(free):
                 free = free[tree.query(points[free], k=1, distance_upper_bound=gap)[0] <= gap]
