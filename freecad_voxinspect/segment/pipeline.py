@@ -19,6 +19,12 @@ Dense scans: the voxel structure and local fits use every point, but the interme
 voxel, in voxel order, about 300 000 points and ≥ 12 per voxel — which keeps every voxel and its index. Only
 the final assignment, merge and least-squares refit see all N points, so parameters keep full-cloud accuracy
 while the passes cost O(N/k) (10^6 points: k = 3).
+
+Volume-filling noise (outliers spread through the part's box, many times the scan's points): when most points
+lie in isotropic voxels of a fine grid (``localfit.noise_voxels``), those voxels are left out of the threshold
+and σ, the cylinders and every point pass (their points stay unassigned), and smooth-face growth and the
+remainder are skipped: their residual fields are noise, a growth walked through the whole box. Clean clouds,
+sparse ones included, are never judged so and take the path above unchanged.
 """
 
 from __future__ import annotations

@@ -183,6 +183,7 @@ def seeded_surfaces(p: np.ndarray, normals: np.ndarray, sigma: float, min_points
         q, nq = p[idx], normals[idx]
         tree = cKDTree(q)
         ev = np.arange(0, len(q), max(1, len(q) // SEED_EVAL))
+        qev = q[ev]
         best = None
         for s in np.linspace(0, len(q) - 1, min(SEEDS, len(q))).astype(int):
             _, nb = tree.query(q[s], k=PATCH)
@@ -192,7 +193,7 @@ def seeded_surfaces(p: np.ndarray, normals: np.ndarray, sigma: float, min_points
                 fits = [f for f in (fit_primitive(kind, q[nb], normals=nq[nb]) for kind in SEED_KINDS)
                         if f.ok and f.rms <= 2.0 * sigma]
                 patch_fits[key] = fits
-            got = [(int(np.count_nonzero(np.abs(f.residuals(q[ev])) <= 3.0 * sigma)), f.kind, f) for f in fits]
+            got = [(int(np.count_nonzero(np.abs(f.residuals(qev)) <= 3.0 * sigma)), f.kind, f) for f in fits]
             if not got:
                 continue
             pick = got[0]
