@@ -19,6 +19,12 @@ Dense scans: the voxel structure and local fits use every point, but the interme
 voxel, in voxel order, about 300 000 points and ≥ 12 per voxel — which keeps every voxel and its index. Only
 the final assignment, merge and least-squares refit see all N points, so parameters keep full-cloud accuracy
 while the passes cost O(N/k) (10^6 points: k = 3).
+
+Volume-filling noise (outliers spread through the part's box, many times the scan's points): when most points
+lie in isotropic voxels of a fine grid (``localfit.noise_voxels``), those voxels are left out of the threshold
+and σ, the cylinders and every point pass (their points stay unassigned), and smooth-face growth and the
+remainder are skipped: their residual fields are noise, a growth walked through the whole box. Clean clouds,
+sparse ones included, are never judged so and take the path above unchanged.
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ from freecad_voxinspect.segment.cylinders import detect_cylinders
 from freecad_voxinspect.common.errors import SegmentationError, VoxInspectError
 from freecad_voxinspect.common.arrays import orthonormal_frame as orthonormal_basis
 from freecad_voxinspect.primitives.cylinder import axis_distances
-from freecad_voxinspect.segment.localfit import local_fits
+from freecad_voxinspect.segment.localfit import local_fits, noise_voxels
 from freecad_voxinspect.common.progress import ProgressFn, null_progress
 from freecad_voxinspect.segment.remainder import absorb_into_cones, detect_remainder
 from freecad_voxinspect.segment.refine import Surface, assign_points, grow_smooth, merge_surfaces, refit, voxel_label_counts
@@ -175,6 +181,9 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     t = lap("local_fits", t)
     progress(0.3, "threshold")
     dense = ~fits.sparse
+    noise = noise_voxels(fits)   # None unless the cloud is drowned in volume-filling noise
+    if noise is not None:   # its voxels are no surface's: neither planar nor curved, and tell nothing of σ
+        dense &= ~noise
     if not dense.any():
         raise SegmentationError(f"every voxel holds fewer than 6 points (grid {grid.shape}); use coarser voxels")
     thr = iterative_threshold(fits.variance[dense], first_bins=bins)
@@ -202,7 +211,8 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     work, wgrid = (sorted_points, sgrid) if stride <= 1 else _work_set(sorted_points, grid, stride)
     density = len(work) / len(points)
     min_work = max(10, int(round(min_points * density)))  # point-count thresholds on the work set
-    labels = assign_points(work, wgrid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=work)
+    labels = _unless_noise(assign_points(work, wgrid, owner, _plane_surfaces(pc, solid), sigma, sorted_points=work),
+                           wgrid, noise)
     t = lap("plane_points", t)
     progress(0.55, "cylinders")
     curved = dense & (owner < 0)
@@ -225,25 +235,27 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
         owner[c.voxels] = len(surfaces)
         surfaces.append(Surface("cylinder", c.axis, c.center, c.radius, c.rms))
         seeds.append(c.voxels)
-    labels = assign_points(work, wgrid, owner, surfaces, sigma, sorted_points=work)
+    labels = _unless_noise(assign_points(work, wgrid, owner, surfaces, sigma, sorted_points=work), wgrid, noise)
     surfaces = refit(work, labels, surfaces)
     t = lap("refine", t)
     if second_pass:
         progress(0.85, "second pass")
         labels, surfaces, seeds = _second_pass(work, labels, surfaces, seeds, wgrid, l2, bins, sigma, min_work,
-                                               rng, density=density)
+                                               rng, density=density, noise=noise)
         t = lap("second_pass", t)
     labels, surfaces = merge_surfaces(work, labels, wgrid, surfaces, sigma, l2)
     # final pass on every point (in voxel order: contiguous gathers and writes): each voxel is owned by the
     # surface most of its work points joined, all surfaces compete again
     labels = assign_points(sorted_points, sgrid, _majority_owner(wgrid, labels, len(surfaces)), surfaces, sigma,
                            sorted_points=sorted_points)
+    labels = _unless_noise(labels, sgrid, noise)
     surfaces = refit(sorted_points, labels, surfaces)
     if len(work) < len(points):  # pieces of a face that touch only through points the work set skipped
         labels, surfaces = merge_surfaces(sorted_points, labels, sgrid, surfaces, sigma, l2)
     t = lap("final_pass", t)
-    if np.mean(labels < 0) > GROW_TRIGGER or _has_form(labels, surfaces, sigma, min_points):
-        # faces with form deviation beyond 3σ (bowed, real shells)
+    if noise is None and (np.mean(labels < 0) > GROW_TRIGGER or _has_form(labels, surfaces, sigma, min_points)):
+        # faces with form deviation beyond 3σ (bowed, real shells); not in a cloud drowned in volume-filling
+        # noise: its residual field is noise everywhere, a growth would walk through the whole box
         progress(0.9, "smooth faces")
         for _ in range(GROW_PASSES):  # a grown face, refit, may reach the facets it did not reach yet
             grown = grow_smooth(sorted_points, labels, surfaces, sigma, max(min_points, int(0.01 * len(points))))
@@ -267,7 +279,8 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     if remainder:
         clusters, labels = _release_curved(points, clusters, labels, sigma)
         t = lap("release_curved", t)
-    if remainder and np.mean(labels < 0) > REMAINDER_TRIGGER:
+    if remainder and noise is None and np.mean(labels < 0) > REMAINDER_TRIGGER:
+        # (not in a cloud drowned in volume-filling noise: what the planes and cylinders leave there is noise)
         progress(0.95, "cones, spheres, tori")
         first_new = len(clusters)
         for r in detect_remainder(points, np.flatnonzero(labels < 0), sigma,
@@ -285,6 +298,14 @@ def segment(points: np.ndarray, voxels: str | tuple = "auto", l2: float = 0.01, 
     timings["total"] = time.perf_counter() - t_start
     progress(1.0, "done")
     return Segmentation(len(points), grid, tuple(clusters), labels, irs, thr, sigma, grid.histogram(), timings)
+
+
+def _unless_noise(labels: np.ndarray, grid: VoxelGrid, noise: np.ndarray | None) -> np.ndarray:
+    """``labels`` (per point of ``grid``) with the points of volume-filling ``noise`` voxels unassigned: within
+    k·σ of a surface by chance, the box is full of them."""
+    if noise is not None:
+        labels[noise[grid.point_voxel]] = -1
+    return labels
 
 
 def _release_curved(points, clusters: list, labels: np.ndarray, sigma: float) -> tuple:
@@ -652,10 +673,15 @@ def _majority_owner(grid: VoxelGrid, labels: np.ndarray, n_surfaces: int) -> np.
     return owner
 
 
-def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng, density=1.0):
+def _second_pass(points, labels, surfaces, seeds, grid, l2, bins, sigma, min_points, rng, density=1.0,
+                 noise=None):
     """Segment the leftover points at half the voxel size (of a cloud ``density`` times as dense: a thinned work
-    set gets proportionally larger voxels); new clusters join the surfaces (see docstring)."""
-    rest = np.flatnonzero(labels < 0)
+    set gets proportionally larger voxels); new clusters join the surfaces (see docstring). The points of
+    ``noise`` voxels (``localfit.noise_voxels``, optional) are no leftovers."""
+    rest = labels < 0
+    if noise is not None:
+        rest &= ~noise[grid.point_voxel]
+    rest = np.flatnonzero(rest)
     if len(rest) < max(3 * min_points, 0.002 * len(points)):
         return labels, surfaces, seeds
     sub = points[rest]
