@@ -66,7 +66,7 @@ IMPORT_NAMES = {"pyserial": "serial", "cadquery-ocp-novtk": "OCP"}
 REQUIREMENT_NAMES = {"open3d": "open3d-cpu"}
 #: large binary wheels the test does not download again: the venv has them (checked), FreeCAD's import is not tested
 HEAVY = {"open3d", "cadquery-ocp-novtk", "numpy", "scipy", "matplotlib", "lxml", "dask", "distributed", "pye57"}
-TEST_ONLY = {"pytest", "pytest-timeout", "hypothesis", "setuptools"}
+TEST_ONLY = {"pytest", "pytest-timeout", "pytest-xdist", "hypothesis", "setuptools"}
 
 
 def declared_python_packages() -> dict:

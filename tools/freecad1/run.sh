@@ -193,7 +193,8 @@ run_tests() {
   log "FreeCAD $(in_root dpkg-query -W -f='${Version}' freecad), $(in_root "$MNT_SRC/.venv/bin/python" -c 'import sys, numpy; print("Python", sys.version.split()[0], "numpy", numpy.__version__)')"
   log "pytest ${tests[*]}"
   # The GUI tests start FreeCAD under xvfb-run themselves; the artifacts go to tests/artifacts/freecad1.
-  in_root /bin/sh -c 'cd "$0" && exec "$@"' "$MNT_SRC" "$MNT_SRC/.venv/bin/python" -m pytest -q -p no:cacheprovider "${tests[@]}"
+  in_root /bin/sh -c 'cd "$0" && export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 && exec "$@"' "$MNT_SRC" "$MNT_SRC/.venv/bin/python" -m pytest -q -p no:cacheprovider \
+    -n "${TEST_JOBS:-2}" --dist loadfile "${tests[@]}"
 }
 
 # The whole run is one function, parsed before it starts (editing this file during a run is then harmless).
