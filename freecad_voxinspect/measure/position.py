@@ -40,13 +40,16 @@ MAX_SECTIONS = 25
 @dataclass(frozen=True)
 class DatumFrame:
     """Rows of ``rotation`` are the DRF axes in CAD coordinates; ``origin`` in CAD coordinates; ``offset_u``
-    the standard uncertainty (mm) of each datum plane's location, ``tilt_u`` of the primary's normal (rad)."""
+    the standard uncertainty (mm) of each datum plane's location, ``tilt_u`` of the primary's normal (rad);
+    ``pivot`` the coordinate along axis 1 about which the primary's tilt turns the frame (0 for a plane, the
+    datum's centre for an axis or a pattern: the lever of ``tilt_u`` is the distance along the axis from it)."""
 
     rotation: np.ndarray
     origin: np.ndarray
     names: tuple
     offset_u: tuple = ()
     tilt_u: float = 0.0
+    pivot: float = 0.0
 
     def to_local(self, pts: np.ndarray) -> np.ndarray:
         return (np.atleast_2d(pts) - self.origin) @ self.rotation.T
@@ -61,22 +64,86 @@ def _fallback_axis(n_a: np.ndarray) -> np.ndarray:
 
 
 def _datum_feature(dat: FacePoints, measured: bool) -> tuple:
-    """(kind, direction, location points (k,3), offset σ, tilt σ) of one datum: a plane (normal) or a cylinder
-    (its axis: a datum axis fixes a direction and the two locations across it)."""
+    """(kind, direction, location points (k,3), offset σ, tilt σ, clocking direction or None) of one datum: a plane
+    (normal) or a cylinder (its axis: a datum axis fixes a direction and the two locations across it), or a
+    pattern of parallel cylinders (:func:`_pattern_feature`: its common axis, its centre and a clocking direction)."""
     if dat.kind == "plane":
         n0 = unit(dat.params["normal"])
         if measured:
             s = plane_surface(as_points(dat, 3, "a datum plane"), n0, dat.name)
-            return "plane", s.fit.normal, s.points, mean_u(s.fit.sigma, s.fit.n), float(np.max(s.fit.tilt_u))
-        return "plane", n0, np.asarray(dat.params["point"], float)[None, :], 0.0, 0.0
+            return "plane", s.fit.normal, s.points, mean_u(s.fit.sigma, s.fit.n), float(np.max(s.fit.tilt_u)), None
+        return "plane", n0, np.asarray(dat.params["point"], float)[None, :], 0.0, 0.0, None
     if dat.kind == "cylinder":
         a0 = unit(dat.params["axis"])
         if measured:
             cy = cylinder_surface(as_points(dat, 6, "a datum cylinder"), dat.params, dat.name).fit
             axis = unit(cy.axis) * (1.0 if np.dot(cy.axis, a0) >= 0 else -1.0)
-            return "cylinder", axis, np.asarray(cy.center, float)[None, :], cy.lateral_u, cy.tilt_u
-        return "cylinder", a0, np.asarray(dat.params["center"], float)[None, :], 0.0, 0.0
+            return "cylinder", axis, np.asarray(cy.center, float)[None, :], cy.lateral_u, cy.tilt_u, None
+        return "cylinder", a0, np.asarray(dat.params["center"], float)[None, :], 0.0, 0.0, None
+    if dat.kind == "pattern":
+        return _pattern_feature(dat, measured)
     raise Degenerate(f"datum {dat.name} is a {dat.kind}: only planar and cylindrical datums are supported")
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
+    v, c = np.cross(a, b), float(np.dot(a, b))
+    if c < -1 + 1e-12:
+        raise Degenerate("a datum pattern's measured axis is opposite to its nominal one")
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1 + c)
+
+
+def _pattern_feature(dat: FacePoints, measured: bool) -> tuple:
+    """A pattern of parallel holes/pins as one datum feature (ASME Y14.5-2018 §7.8 / ISO 5459): its members fitted
+    simultaneously as one rigid pattern at their basic relative locations from the CAD. Direction: the members'
+    LS axes averaged (weighted by their point counts); in the plane across it, the nominal axis points (centres)
+    are fitted to the measured ones as a rigid 2-D pattern (least squares: centroid on centroid, rotation of the
+    Procrustes solution). Returns the common direction, the pattern's centre (the fitted centroid — the datum
+    axis of the pattern) and the clocking direction (nominal: from the pattern's centre to its first member; measured:
+    that direction turned by the fitted rotation)."""
+    members = dat.params["members"]
+    if len(members) < 2:
+        raise Degenerate(f"datum {dat.name}: a pattern needs at least two features")
+    a0 = unit(dat.params["axis"])
+    c0 = np.array([np.asarray(m["center"], float) for m in members])
+    cbar0 = c0.mean(axis=0)
+    f1 = c0[0] - cbar0
+    f1 = f1 - a0 * np.dot(f1, a0)
+    if np.linalg.norm(f1) < 1e-9:
+        raise Degenerate(f"datum {dat.name}: its members are coaxial — a common axis, not a pattern")
+    f1 = unit(f1)
+    if not measured:
+        return "pattern", a0, cbar0[None, :], 0.0, 0.0, f1
+    idx = np.asarray(dat.params["index"])
+    fits = []
+    for i, m in enumerate(members):
+        sub = FacePoints(f"{dat.name}[{i + 1}]", "cylinder", m, np.asarray(dat.points)[idx == i])
+        fits.append(cylinder_surface(as_points(sub, 6, "a datum pattern's cylinder"), m, sub.name).fit)
+    axes = np.array([unit(f.axis) * (1.0 if np.dot(f.axis, a0) >= 0 else -1.0) for f in fits])
+    w = np.array([1.0 / max(f.tilt_u, 1e-9) ** 2 for f in fits])  # the simultaneous fit weighs each by its information
+    d = unit((axes * w[:, None]).sum(axis=0))
+    rot = _rotation_between(a0, d)
+    e1 = rot @ f1
+    e2 = np.cross(d, e1)
+    f2 = np.cross(a0, f1)
+    cm = np.array([np.asarray(f.center, float) for f in fits])
+    cbar = cm.mean(axis=0)
+    q = np.c_[(c0 - cbar0) @ f1, (c0 - cbar0) @ f2]
+    p = np.c_[(cm - cbar) @ e1, (cm - cbar) @ e2]
+    theta = math.atan2(float(np.sum(q[:, 0] * p[:, 1] - q[:, 1] * p[:, 0])), float(np.sum(q * p)))
+    clock = math.cos(theta) * e1 + math.sin(theta) * e2
+    # uncertainties: the members' own (RMS, not reduced by their number: their errors need not be independent),
+    # or the scatter of the members about the fitted pattern when larger (a poorly scanned deep hole whose fitted
+    # tilt is far outside its own σ)
+    k = len(fits)
+    cos_t, sin_t = math.cos(theta), math.sin(theta)
+    fitted = np.c_[cos_t * q[:, 0] - sin_t * q[:, 1], sin_t * q[:, 0] + cos_t * q[:, 1]]
+    lat = max(math.sqrt(sum(f.lateral_u ** 2 for f in fits) / k),
+              float(np.sqrt(np.sum((p - fitted) ** 2) / max(2 * k - 3, 1))) / math.sqrt(k))
+    spread = np.linalg.norm(axes - d, axis=1)
+    tilt = max(math.sqrt(sum(f.tilt_u ** 2 for f in fits) / k), float(np.sqrt(np.sum(spread ** 2) / (k - 1)) / math.sqrt(k)))
+    return "pattern", d, cbar[None, :], lat, tilt, clock
 
 
 def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
@@ -98,10 +165,17 @@ def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
     n1 = unit(nominal_dirs[0])
     d1 = unit(feats[0][1])
     d2 = None
+    if feats[0][0] == "pattern":  # a primary pattern fixes its own clocking (ASME Y14.5-2018 §7.8)
+        d2 = unit(feats[0][5] - d1 * np.dot(feats[0][5], d1))
     for k, f in enumerate(feats[1:], start=1):
+        if d2 is not None:
+            break
         vn = nominal_dirs[k] - n1 * np.dot(nominal_dirs[k], n1)
         if np.linalg.norm(vn) > 1e-3:
             d2 = unit(f[1] - d1 * np.dot(f[1], d1))
+            break
+        if f[0] == "pattern":  # a pattern parallel to the primary: its clocking fixes the rotation about it
+            d2 = unit(f[5] - d1 * np.dot(f[5], d1))
             break
         if f[0] == "plane":
             raise Degenerate(f"datum {datums[k].name} is parallel to {datums[0].name}: it cannot be secondary")
@@ -125,7 +199,7 @@ def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
     # the line joining them — averaging the two, 200 mm apart, let a 1 mrad tilt of a short measured bore move the
     # origin along the primary normal by 0.4 mm)
     rows, rhs, fixed = [], [], set()
-    for kind, direction, pts, _, _ in feats:
+    for kind, direction, pts, *_ in feats:
         if kind == "plane":  # locates the origin along the DRF axis it defines (the one its normal is closest to)
             i = int(np.argmax(np.abs(rot @ direction)))
             if i not in fixed:
@@ -149,7 +223,8 @@ def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
     # minimum-norm least squares: a coordinate no datum fixes stays at the CAD origin's, in both frames
     origin, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
     offsets = tuple(f[3] for f in feats)
-    return DatumFrame(rot, origin, tuple(d.name for d in datums[:3]), offsets, feats[0][4])
+    pivot = 0.0 if feats[0][0] == "plane" else float((feats[0][2][0] - origin) @ rot[0])
+    return DatumFrame(rot, origin, tuple(d.name for d in datums[:3]), offsets, feats[0][4], pivot)
 
 
 def _point_line(p: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -173,7 +248,7 @@ def position(feature: FacePoints, datums: list, instrument: float = INSTRUMENT_U
         dist = np.linalg.norm(dev, axis=1)
         value = 2 * float(dist.max())
         mid = dev.mean(axis=0)
-        height = float(np.max(np.abs(ends[:, 0])))
+        height = float(np.max(np.abs(ends[:, 0] - drf_m.pivot)))  # lever of the primary's tilt
         half = cy.length / 2
         u_r = math.sqrt(cy.lateral_u ** 2 + (half * cy.tilt_u) ** 2 + (offs[0] ** 2 + offs[1] ** 2) / 2
                         + (height * drf_m.tilt_u) ** 2)

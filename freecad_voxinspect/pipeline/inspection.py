@@ -24,7 +24,9 @@ from freecad_voxinspect.measure import INSTRUMENT_U, FacePoints, measure_charact
 from freecad_voxinspect.measure.bonus import material_condition, zone_limit
 from freecad_voxinspect.measure.depth import hole_depth_instance
 from freecad_voxinspect.measure.features import (
+    ANGLE_TOL,
     DRAFT,
+    LENGTH_TOL,
     drafted_distance,
     group_features,
     nominal_distance,
@@ -149,6 +151,12 @@ def on_nominal_surface(fp: FacePoints) -> FacePoints:
     cylinder, so a datum frame built from them is the CAD frame of the best-fit pose. Other kinds unchanged
     (a datum frame takes planes and cylinders only)."""
     pts = np.asarray(fp.points, dtype=np.float64)
+    if fp.kind == "pattern":  # each member onto its own nominal cylinder
+        idx = np.asarray(fp.params["index"])
+        pts = pts.copy()
+        for i, m in enumerate(fp.params["members"]):
+            pts[idx == i] = on_nominal_surface(FacePoints(fp.name, "cylinder", m, pts[idx == i])).points
+        return FacePoints(fp.name, fp.kind, fp.params, pts)
     if fp.kind == "plane":
         n = np.asarray(fp.params["normal"], float)
         n = n / np.linalg.norm(n)
@@ -164,21 +172,6 @@ def on_nominal_surface(fp: FacePoints) -> FacePoints:
         pts = pts.copy()
         pts[ok] = foot[ok] + radial[ok] * (float(fp.params["radius"]) / r[ok])[:, None]
     return FacePoints(fp.name, fp.kind, fp.params, pts)
-
-
-def _datum_faces(ch, plan) -> list:
-    """[(label, [face names])] of a characteristic's datum reference frame, in precedence order."""
-    out = []
-    for comp in ch.datums:
-        for label, _mods in parse_datum_ref(comp):
-            if is_face_name(label):
-                out.append((label, [label]))
-            else:
-                try:
-                    out.append((label, list(plan.datum(label).features)))
-                except KeyError:
-                    out.append((label, []))
-    return out
 
 
 # ------------------------------------------------------------------------------------ feature instances
@@ -304,21 +297,51 @@ def characteristic_instances(ch, nominal: Nominal, lo: float, hi: float) -> tupl
     return [[g] for g in gs], "", ignored
 
 
-def _datum_feature(label: str, groups: list, nominal: Nominal, feature_points) -> tuple:
+def _datum_feature(label: str, groups: list, nominal: Nominal, feature_points, common: bool = False) -> tuple:
     """(FacePoints of datum ``label``, reason): one feature (its faces' points together); the two opposite
     planes of a width or slot → their centre plane (each side's points moved onto it by its nominal half
-    width, so the fitted plane is the mid-plane of the two sides); anything else (a pattern of holes, a
-    V of two planes) is not evaluated — an unsupported datum must not produce a wrong reference frame."""
+    width, so the fitted plane is the mid-plane of the two sides); coaxial cylinders (a common datum axis A-B,
+    ISO 5459 / ASME Y14.5 §7.12, or one datum on coaxial pieces) → one common axis (:func:`_common_axis`);
+    parallel cylinders of one datum label (a pattern of holes as a datum feature, ASME Y14.5-2018 §7.8 / ISO 5459
+    collection) → a ``"pattern"`` datum fitted as one rigid pattern by ``position.datum_frame``. Coplanar pieces of
+    a common plane A-B are one feature already (``_groups``). Anything else (a V of two planes, parallel axes
+    named as a common datum, mixed kinds) is not evaluated — an unsupported datum must not produce a wrong
+    reference frame. ``common``: the features come from several datum labels (``A-B``)."""
     faces = [nominal.face(g[0]) for g in groups]
-    width = len(groups) == 2 and all(f.kind == "plane" for f in faces) and opposite_planes(faces[0].params,
-                                                                                          faces[1].params)
+    kinds = sorted({f.kind for f in faces})
+    width = (not common and len(groups) == 2 and kinds == ["plane"]
+             and opposite_planes(faces[0].params, faces[1].params))
+    what = "common datum" if common else "datum"
     if len(groups) > 1 and not width:
-        return None, (f"datum {label} is made of {len(groups)} features ({_fmt_groups(groups)}): a datum from a "
-                      "pattern or from several surfaces is not supported yet")
+        if kinds != ["cylinder"]:
+            if common and kinds == ["plane"]:
+                return None, (f"common datum {label}: its planes ({_fmt_groups(groups)}) are not coplanar in the "
+                              "CAD: a common datum of separate planes is not supported yet")
+            if kinds == ["plane"]:
+                return None, (f"datum {label} is made of {len(groups)} planes ({_fmt_groups(groups)}) that are "
+                              "neither coplanar nor the two sides of a width (a V, or a step): a datum from several "
+                              "planes is not supported yet")
+            return None, (f"{what} {label} is made of {len(groups)} features ({_fmt_groups(groups)}; "
+                          f"{', '.join(kinds)}): a datum from several surfaces of these kinds is not supported yet")
+        axes = [np.asarray(f.params["axis"], float) / np.linalg.norm(f.params["axis"]) for f in faces]
+        if any(abs(float(axes[0] @ a)) < 1 - ANGLE_TOL for a in axes[1:]):
+            return None, (f"{what} {label}: the axes of its cylinders ({_fmt_groups(groups)}) are not parallel in "
+                          "the CAD: not supported")
+        off = [_off_axis(f.params["center"], faces[0].params["center"], axes[0]) for f in faces[1:]]
+        coaxial = max(off) <= LENGTH_TOL  # split pieces of one axis agree far better than this in a CAD
+        if not coaxial and common:
+            return None, (f"common datum {label}: its axes ({_fmt_groups(groups)}) are parallel but not coaxial in "
+                          f"the CAD ({max(off):.4g} mm apart): a common datum of separate axes is not supported yet")
     sides = [feature_points(g) for g in groups]
     unseen = [why for fp, why, _ in sides if fp is None]
     if unseen:
-        return None, f"datum {label}: " + "; ".join(unseen)
+        return None, f"{what} {label}: " + "; ".join(unseen)
+    if len(groups) > 1 and not width:
+        fps = [fp for fp, _, _ in sides]
+        try:
+            return (_common_axis(label, fps) if coaxial else _pattern(label, fps)), ""
+        except VoxInspectError as exc:
+            return None, f"{what} {label}: {exc}"
     if not width:
         fp = sides[0][0]
         return FacePoints(label, fp.kind, fp.params, fp.points), ""
@@ -329,6 +352,75 @@ def _datum_feature(label: str, groups: list, nominal: Nominal, feature_points) -
     c = (pa + pb) / 2
     pts = np.vstack([a.points - n * float(n @ (pa - c)), b.points - n * float(n @ (pb - c))])
     return FacePoints(label, "plane", {"normal": n, "point": c, "offset": float(n @ c)}, pts), ""
+
+
+def _off_axis(p, c, a) -> float:
+    q = np.asarray(p, float) - np.asarray(c, float)
+    return float(np.linalg.norm(q - a * float(q @ a)))
+
+
+def _common_axis(label: str, fps: list) -> FacePoints:
+    """One cylinder FacePoints whose LS axis is the common axis of coaxial cylinders of any radii (ISO 5459 common
+    datum axis: the cylinders fitted together with one axis, each with its own radius): each cylinder is fitted on
+    its own (robust LS), its inlier points moved radially (about its own fitted axis) by the first's nominal radius
+    less its fitted radius, so every point lies on one cylinder about the common axis — a consumer's single
+    cylinder fit of them is the joint fit, unbiased by the sizes' own errors (partial arcs of a hole or shaft)."""
+    from freecad_voxinspect.measure.fitting import cylinder_surface
+
+    r0 = float(fps[0].params["radius"])
+    moved = []
+    for fp in fps:
+        s = cylinder_surface(np.asarray(fp.points, float), fp.params, fp.name)
+        cy, pts = s.fit, s.points
+        q = pts - cy.center
+        radial = q - np.outer(q @ cy.axis, cy.axis)
+        r = np.linalg.norm(radial, axis=1)
+        ok = r > 1e-9
+        moved.append(pts[ok] + radial[ok] * ((r0 - cy.radius) / r[ok])[:, None])
+    params = dict(fps[0].params)
+    params["radius"] = r0
+    return FacePoints(label, "cylinder", params, np.vstack(moved))
+
+
+def _pattern(label: str, fps: list) -> FacePoints:
+    """A pattern of parallel holes (or pins) as one datum feature: kind ``"pattern"``, its points all members'
+    together; ``params``: the nominal common ``axis``, the pattern's ``center`` (mean of the members' axis
+    points), ``members`` (each member's nominal cylinder) and ``index`` (the member of each point). The frame it
+    gives (direction, origin at the pattern's centre, clocking) is fitted in ``position.datum_frame``."""
+    a0 = np.asarray(fps[0].params["axis"], float)
+    a0 = a0 / np.linalg.norm(a0)
+    members = []
+    for fp in fps:
+        m = dict(fp.params)
+        if float(np.asarray(m["axis"], float) @ a0) < 0:
+            m["axis"] = -np.asarray(m["axis"], float)
+        members.append(m)
+    centres = np.array([np.asarray(m["center"], float) for m in members])
+    index = np.concatenate([np.full(len(fp.points), i) for i, fp in enumerate(fps)])
+    return FacePoints(label, "pattern", {"axis": a0, "center": centres.mean(axis=0), "members": members,
+                                         "index": index}, np.vstack([fp.points for fp in fps]))
+
+
+def _datum_compartments(ch, plan) -> list:
+    """[(label, [face names], common)] of a characteristic's datum reference frame, in precedence order: one entry
+    per compartment — a common datum ``A-B`` is one datum made of A's and B's features together."""
+    out = []
+    for comp in ch.datums:
+        labels = [label for label, _mods in parse_datum_ref(comp)]
+        faces, missing = [], []
+        for label in labels:
+            if is_face_name(label):
+                faces.append(label)
+                continue
+            try:
+                got = list(plan.datum(label).features)
+            except KeyError:
+                got = []
+            if not got:
+                missing.append(label)
+            faces += got
+        out.append(("-".join(labels), [] if missing else list(dict.fromkeys(faces)), len(labels) > 1))
+    return out
 
 
 def _datum_target_dimension(ch, plan) -> tuple:
@@ -411,13 +503,13 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
         missing = [f for f in ch.features if f not in names]
         reasons = []
         datums = {}
-        for label, faces in _datum_faces(ch, plan):
+        for label, faces, common in _datum_compartments(ch, plan):
             bad = [f for f in faces if f not in names]
             if not faces or bad:
                 reasons.append(f"datum {label} has no valid face in the CAD" + (f" ({', '.join(bad)})" if bad else ""))
                 continue
             if label not in datum_memo:
-                fp, why = _datum_feature(label, _groups(nominal, faces), nominal, feature_points)
+                fp, why = _datum_feature(label, _groups(nominal, faces), nominal, feature_points, common)
                 if fp is not None and align == "bestfit":
                     fp = on_nominal_surface(fp)
                 datum_memo[label] = fp, why
@@ -431,10 +523,6 @@ def measure_plan(plan, nominal: Nominal, matches: dict, cad_points: np.ndarray, 
                                f"Face{len(nominal.faces)})")
             out.append(entry)
             continue
-        common = [c for c in ch.datums if len(parse_datum_ref(c)) > 1]
-        if common and ch.characteristic in _FRAMED:
-            # the reference frame would take A-B as a secondary A and a tertiary B: a wrong frame, never a verdict
-            reasons.append(f"common datum {common[0]} in the reference frame is not supported yet")
         if reasons:
             entry["reason"] = "; ".join(reasons)
             out.append(entry)
