@@ -6,7 +6,6 @@ non-parallel "common" axes, non-coplanar planes, mixed kinds). Seeded synthetic 
 import math
 
 import numpy as np
-import pytest
 
 from freecad_voxinspect.measure import FacePoints, measure_characteristic
 from freecad_voxinspect.measure.fitting import cylinder_surface
@@ -252,3 +251,51 @@ def test_primary_axis_tilt_lever_does_not_depend_on_the_cad_origin():
         single = FacePoints("B1", "cylinder", nom.face("Face2").params, pts["Face2"] + off)
         us.append((m.uncertainty, measure_characteristic("position", [moved(feat)], {"B": single}, None).uncertainty))
     assert abs(us[0][0] - us[1][0]) < 1e-4 and abs(us[0][1] - us[1][1]) < 1e-4
+
+
+def test_pattern_after_an_axis_or_as_tertiary_is_refused():
+    rng = np.random.default_rng(10)
+    nom, pts, feat = pattern_part(rng)
+    a, b = pattern_datums(nom, pts)
+    bore = FacePoints("C", "cylinder", nom.face("Face2").params, pts["Face2"])
+    for dats in ({"C": bore, "B": b}, {"A": a, "C": bore, "B": b}):
+        m = measure_characteristic("position", [feat], dats, None)
+        assert m.value is None and "pattern as" in m.reason and "not supported" in m.reason
+
+
+def test_measure_plan_evaluates_a_common_axis_a_b_not_a_alone():
+    """``measure_plan``: the compartment "A-B" is one datum (the common axis of A and B), not A (with B dropped or
+    taken as secondary). A's and B's actual axes are 40 µm apart at their centres, the coaxial Face3 lies on the line
+    through them (the LS common axis): concentricity to A-B ~0, where A's axis alone gives ≈ 0.15; position to A-B is
+    measured; a
+    "common" axis A-C of parallel, separate axes is not measured, with the reason."""
+    from freecad_voxinspect.plan.model import Characteristic, Datum, Plan
+    from freecad_voxinspect.pipeline.inspection import measure_plan
+    from freecad_voxinspect.register.match import FaceMatch
+
+    rng = np.random.default_rng(11)
+    nom = nominal_of([cyl_face("Face1", [0, 0, 10], [0, 0, 1], 5.0, True),
+                      cyl_face("Face2", [0, 0, 50], [0, 0, 1], 8.0, False),
+                      cyl_face("Face3", [0, 0, 90], [0, 0, 1], 4.0, True),
+                      cyl_face("Face4", [30, 0, 10], [0, 0, 1], 5.0, True)])
+    # the common LS axis of the two segments (x = 0.02 over z 0…20, −0.02 over z 40…60, equal point densities): the
+    # LS line through them, x = slope·(z − 30) with slope = Σ(z − 30)·x / Σ(z − 30)² = −0.8 / (2·(400 + 400/12))
+    slope = -0.8 / (2 * (400 + 400 / 12))
+    line = lambda z0: [slope * (0 - 30), 0, 0]  # its point at z = 0
+    direction = np.array([slope, 0, 1.0])
+    pts = [cyl_points(rng, [0.02, 0, 0], [0, 0, 1], 5.0, 0, 20, 3000),
+           cyl_points(rng, [-0.02, 0, 0], [0, 0, 1], 8.0, 40, 60, 3000),
+           cyl_points(rng, line(0), direction, 4.0, 80, 100, 3000),
+           cyl_points(rng, [30, 0, 0], [0, 0, 1], 5.0, 0, 20, 3000)]
+    start = np.cumsum([0] + [len(p) for p in pts])
+    matches = {f"Face{i + 1}": FaceMatch(f"Face{i + 1}", np.arange(start[i], start[i + 1]), ()) for i in range(4)}
+    chars = (Characteristic("T1", "concentricity", ("Face3",), 0.0, None, 0.05, ("A-B",)),
+             Characteristic("T2", "position", ("Face3",), 0.0, None, 0.05, ("A-B",)),
+             Characteristic("T3", "concentricity", ("Face3",), 0.0, None, 0.05, ("A-C",)),
+             Characteristic("T4", "concentricity", ("Face3",), 0.0, None, 0.05, ("A",)))
+    plan = Plan("test", "mm", chars, (Datum("A", ("Face1",)), Datum("B", ("Face2",)), Datum("C", ("Face4",))))
+    got = {e["id"]: e for e in measure_plan(plan, nom, matches, np.vstack(pts))}
+    assert got["T1"]["verdict"] == "accept" and got["T1"]["value"] < 0.008, got["T1"]
+    assert got["T2"]["value"] is not None and got["T2"]["value"] < 0.008, got["T2"]
+    assert got["T3"]["verdict"] == "not measured" and "not coaxial" in got["T3"]["reason"], got["T3"]
+    assert got["T4"]["value"] > 0.12  # A alone: the frame the old evaluation used

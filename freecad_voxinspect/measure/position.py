@@ -5,7 +5,10 @@ and runout relative to a datum axis.
 Datum reference frame (DRF): A primary — its LS plane fixes axis 1 = n_A and the origin along it;
 B secondary — axis 2 = n_B orthogonalised to n_A, B's plane placed at the mean of its points along that
 axis; C tertiary — axis 3 = n_A × axis 2 (sign of n_C), C's plane at the mean of its points along it.
-The origin is the intersection of the three datum planes. A missing datum leaves its degrees of freedom
+The origin is the intersection of the three datum planes. A datum axis (a cylinder, or the common axis A-B of
+coaxial cylinders) fixes a direction and the two locations across it; a pattern of parallel holes as one datum
+feature (ASME Y14.5-2018 §7.8) its common direction, its centre across it and a clocking direction — as primary
+all three, parallel to a primary plane the centre and the clocking. A missing datum leaves its degrees of freedom
 to the CAD frame (the alignment), identically for the nominal and the measured frame. The nominal DRF
 is built the same way from the nominal datum faces, and the nominal feature is expressed in it.
 
@@ -158,6 +161,13 @@ def datum_frame(datums: list, measured: bool = True) -> DatumFrame:
     if not datums:
         raise Degenerate("a datum reference frame needs at least one datum")
     feats = [_datum_feature(d, measured) for d in datums[:3]]
+    for k, f in enumerate(feats[1:], start=1):
+        # a pattern clocks the frame about its own centre: right as primary, or as secondary after a plane; after a
+        # datum axis (which already fixes the location across it) the clocking would be a rotation about that
+        # axis, and as tertiary about the origin the others fix — fits not made here
+        if f[0] == "pattern" and (k == 2 or feats[0][0] != "plane"):
+            raise Degenerate(f"datum {datums[k].name}: a pattern as {'tertiary' if k == 2 else 'secondary'} datum "
+                             f"after {'an axis' if feats[0][0] != 'plane' else 'two datums'} is not supported yet")
     # which datum fixes the second direction is decided on the NOMINAL directions, identically for the measured
     # and the nominal frame: a measured axis parallel to the primary is tilted by noise, and its noise must not
     # become a DRF axis (a bore in datum plane A as secondary, ftc_10 |D|E|B|)

@@ -148,8 +148,8 @@ def _face_points(nominal: Nominal, name: str, matches: dict, cad_points: np.ndar
 
 def on_nominal_surface(fp: FacePoints) -> FacePoints:
     """The datum feature at its CAD place (``--align bestfit``): its points projected onto the nominal plane or
-    cylinder, so a datum frame built from them is the CAD frame of the best-fit pose. Other kinds unchanged
-    (a datum frame takes planes and cylinders only)."""
+    cylinder (a pattern's members each onto its own), so a datum frame built from them is the CAD frame of the
+    best-fit pose. Other kinds unchanged (a datum frame takes planes, cylinders and patterns only)."""
     pts = np.asarray(fp.points, dtype=np.float64)
     if fp.kind == "pattern":  # each member onto its own nominal cylinder
         idx = np.asarray(fp.params["index"])
@@ -258,7 +258,6 @@ def _pairs(ch, nominal: Nominal, lo: float, hi: float) -> tuple:
     return out, "", ignored
 
 
-_FRAMED = ("position", "surface_profile", "line_profile", "symmetry")  # evaluated in a datum reference frame
 _NEEDS = {"diameter": ("cylinder", "sphere"), "radius": ("cylinder", "sphere"), "roundness": ("cylinder",),
           "cylindricity": ("cylinder",), "flatness": ("plane",)}
 
