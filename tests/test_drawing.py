@@ -5,7 +5,7 @@ balloons are placed (1.x projects in a worker thread and crashes if asked too ea
 at which the views fit their area (checked against the edges TechDraw drew), one balloon and one table row per
 characteristic with the right texts, verdict colours in the table, no internal names where a designer reads.
 GUI: the exported SVG parsed — a balloon text per characteristic in its verdict's colour, the title block's
-texts — on the demo lever and on NIST CTC-01 inspected against its own PMI.
+texts — on the demo lever and on NIST FTC-10 inspected against its own PMI (two sheets).
 """
 
 from __future__ import annotations
@@ -608,12 +608,12 @@ def main():
 QtCore.QTimer.singleShot(0, main)
 """
 
-CASES = (("lever", None), ("ctc01", None), ("ftc10", "A3"))
+CASES = (("lever", None), ("ftc10", "A3"))  # CTC-01 is built and checked headless above
 
 
 @pytest.fixture(scope="module")
 def exported(inspected, tmp_path_factory):
-    """The drawings of the lever, CTC-01 and FTC-10 (on a forced A3: two sheets) exported by the FreeCAD GUI
+    """The drawings of the lever and FTC-10 (on a forced A3: two sheets) exported by the FreeCAD GUI
     under Xvfb: {name: (svg, pdf, record)}; rendered to PNG in tests/artifacts/drawing/ to be looked at."""
     if not shutil.which("xvfb-run") or not shutil.which("freecad"):
         pytest.skip("xvfb-run or freecad missing")
@@ -655,8 +655,8 @@ def _pdf_pages(pdf: Path) -> int:
     return int(re.search(r"^Pages:\s+(\d+)", out, re.M).group(1))
 
 
-@pytest.mark.timeout(1800)  # the module's inspections and three GUI exports (FTC-10's four views: ~1.5 min)
-@pytest.mark.parametrize("name", ["lever", "ctc01", "ftc10"])
+@pytest.mark.timeout(1800)  # the module's inspections and two GUI exports (FTC-10's four views: ~1.5 min)
+@pytest.mark.parametrize("name", [n for n, _ in CASES])
 def test_exported_svg_has_a_balloon_per_instance_in_its_verdict_colour(exported, inspected, name):
     svg, pdf, record = exported[name]
     assert pdf.stat().st_size > 10_000 and pdf.read_bytes()[:5] == b"%PDF-"
