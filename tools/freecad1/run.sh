@@ -194,7 +194,7 @@ run_tests() {
   log "pytest ${tests[*]}"
   # The GUI tests start FreeCAD under xvfb-run themselves; the artifacts go to tests/artifacts/freecad1.
   in_root /bin/sh -c 'cd "$0" && export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 && exec "$@"' "$MNT_SRC" "$MNT_SRC/.venv/bin/python" -m pytest -q -p no:cacheprovider \
-    -n "${TEST_JOBS:-2}" --dist loadfile "${tests[@]}"
+    -n "${TEST_JOBS:-3}" --dist loadfile "${tests[@]}"
 }
 
 # The whole run is one function, parsed before it starts (editing this file during a run is then harmless).
