@@ -35,7 +35,7 @@ demo: setup
 # The suite runs on TEST_JOBS processes (pytest-xdist), each test module on one of them (its fixtures built once);
 # one BLAS/OpenMP thread each, so the processes do not wait on each other's spinning math threads. 3 on this
 # 2-core machine: the third fills the time the others wait on FreeCAD, Xvfb and worker subprocesses (11.4 min
-# against 14.6 min with 2 and 22.4 min with 1).
+# against 14.6 min with 2, measured while another job ran, and 22.4 min with 1).
 TEST_JOBS ?= 3
 test: setup
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile tests
