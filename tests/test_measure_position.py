@@ -69,6 +69,23 @@ def test_position_of_a_tilted_hole_counts_its_ends():
     assert abs(m.methods["end_1"] - m.methods["end_2"]) < 0.002
 
 
+def test_an_isolated_point_deep_in_a_hole_scanned_at_its_mouth_sets_neither_its_length_nor_its_tilt():
+    """FTC-10 T34 (a wrong reject on the perfect part, bench/nist.py): a Ø2.46 × 12 hole, its points within 1.3 mm
+    of its mouth and one of its drill point 11 mm deeper, 0.3 mm inside the wall (in the match band). That one
+    point set the feature length and tilted the axis: position 0.85 mm against its Ø0.8 zone. It is isolated
+    along the axis now; a hole seen at both its ends keeps its whole length."""
+    rng = np.random.default_rng(7)
+    dat = block_datums(rng)
+    mouth = hole("Face9", rng, [10, 6, 2.5], [10, 6, 2.5], 1.23, 12, 400)
+    pts = mouth.points[mouth.points[:, 2] > 2.5 + 6 - 1.3]  # 1.3 mm at the top end
+    lone = np.array([[10 + 0.934, 6.0, 2.5 - 5.83]])  # near the bottom, 0.296 mm inside the wall
+    m = position(with_points(mouth, np.vstack([pts, lone])), list(dat.values()))
+    assert m.value < 0.02 and m.methods["length"] < 1.4, (m.value, m.methods["length"])
+    both = mouth.points[np.abs(mouth.points[:, 2] - 2.5) > 6 - 1.3]  # both ends, 1.3 mm each
+    m = position(with_points(mouth, both), list(dat.values()))
+    assert m.value < 0.01 and m.methods["length"] > 11.5
+
+
 @pytest.mark.parametrize("seed", [3, 4])
 def test_position_follows_the_datums_not_the_cad_frame(seed):
     # the whole scan sits 0.05 mm / 0.2° off in CAD coordinates (imperfect alignment): the DRF removes it

@@ -377,10 +377,43 @@ def cylinder_surface(pts: np.ndarray, params: dict, name: str = "face") -> Cylin
     return _cached(key, len(pts), lambda: _cylinder_surface(pts, params, name))
 
 
+AXIAL_GAP = 0.25     # a gap along the axis wider than this share of the points' axial span …
+AXIAL_FEW = 0.02     # … with fewer than this share of the points (at least 3) beyond it: those points are isolated
+
+
+def _axially_isolated(fit, pts: np.ndarray) -> np.ndarray:
+    """Mask of the points isolated along the axis: the few beyond a wide axial gap (a point of the drill point or
+    of a neighbour's edge in the band of a deep hole scanned only at its mouth). Kept, such a point alone sets the
+    feature length and, with its lever, the axis tilt: FTC-10's Ø2.46 × 12 hole, 117 points within 1.3 mm of its
+    mouth and one 11 mm away 0.3 mm inside the wall, gave a position of 0.85 mm on the perfect part (a wrong
+    reject). Two real clusters (a hole seen from both ends) are each far more than the few."""
+    t = (pts - fit.center) @ fit.axis
+    order = np.argsort(t)
+    ts = t[order]
+    span = float(ts[-1] - ts[0])
+    out = np.zeros(len(pts), dtype=bool)
+    if len(pts) < 10 or span <= 0:
+        return out
+    gaps = np.diff(ts)
+    k = int(np.argmax(gaps))
+    few = max(3, int(AXIAL_FEW * len(pts)))
+    if gaps[k] > AXIAL_GAP * span and min(k + 1, len(pts) - k - 1) <= few:
+        side = order[: k + 1] if k + 1 <= len(pts) - k - 1 else order[k + 1:]
+        out[side] = True
+    return out
+
+
 def _cylinder_surface(pts: np.ndarray, params: dict, name: str) -> CylinderSurface:
     axis0, center0, radius0 = params["axis"], params["center"], float(params["radius"])
     fit = fit_cylinder_ls(pts, axis0, center0, radius0, name)
     outliers = 0
+    for _ in range(2):  # one isolated group at each end at most
+        lone = _axially_isolated(fit, pts)
+        if not lone.any() or len(pts) - int(lone.sum()) < 6:
+            break
+        outliers += int(lone.sum())
+        pts = pts[~lone]
+        fit = fit_cylinder_ls(pts, axis0, center0, radius0, name)
     for it in range(4):
         coords, r, dirs, periodic = _cyl_coords(fit, pts)
         filt = filter_residuals(coords, r, (2 * np.pi * fit.radius if periodic else None, None), degree=3)
