@@ -54,6 +54,8 @@ def fixtures_match_this_freecad() -> bool:
     converted from the solids, so their face names are those of the shapes that version builds)."""
     fc = sys.modules.get("FreeCAD")
     return fc is None or tuple(fc.Version()[:2]) == FIXTURE_FREECAD
+
+
 def xvfb_run(screen: str = "1280x1024x24") -> list:
     """The ``xvfb-run`` command line for a GUI test: ``-a`` picks a free display, searching from a number of this
     pytest-xdist worker's own (two workers searching from :99 at once would both take it)."""

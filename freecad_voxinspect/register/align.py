@@ -722,7 +722,8 @@ def align(points: np.ndarray, segmentation, nominal: Nominal, samples: SurfaceSa
         """Multi-start along each frame axis for a winner that leaves points off the CAD: a thin wall's two
         sides segmented as one plane put the translation vote halfway between them, and the ICP then settles
         one wall thickness off (the 0.8 mm shell: 30 % of the points off). ICP from the pose shifted by
-        ±2·tol … ±8·tol per axis (coordinate descent, two sweeps); a start is kept only when it leaves fewer points off
+        ±2·tol … ±8·tol per axis (coordinate descent, two sweeps, the second only if the first moved the pose), each
+        start judged after ``SHIFT_ICP_STEPS`` steps per window; a start is kept only when it leaves fewer points off
         the CAD. The gates judge the result as any other pose."""
         cur, unchanged = r, 0
         for e in [*frame, *frame]:  # twice: a greedy first step along one axis can be undone after the others
