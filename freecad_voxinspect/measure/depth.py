@@ -109,7 +109,6 @@ def hole_depth(features: list, nominal: float | None, instrument: float = INSTRU
     sc = cone_surface(as_points(cone, 20, "a cone"), cone.params, cone.name)
     pl, co = sp.fit, sc.fit
     tan_a = math.tan(co.half_angle)
-    sec2 = 1.0 / math.cos(co.half_angle) ** 2
     methods = {"definition": definition, "nominal_depths": {k: float(v) for k, v in nominals.items()},
                "half_angle_deg": math.degrees(co.half_angle), "apex": [float(v) for v in co.apex]}
     if definition == "full_diameter":
@@ -117,16 +116,14 @@ def hole_depth(features: list, nominal: float | None, instrument: float = INSTRU
         s = (cy.radius - co.radius) / tan_a  # along the cone's axis from its centre: radius = the bore's
         target = co.center + co.axis * s
         # u of the station: the cone's radius and angle at s, the bore's radius
-        var_s = (cy.radius_u ** 2 + co.cov[4, 4]) / tan_a ** 2 + (s * sec2 / tan_a) ** 2 * co.cov[5, 5] \
-            + 2 * s * sec2 / tan_a ** 2 * co.cov[4, 5]
+        var_s = (cy.radius_u ** 2 + co.radius_var(s)) / tan_a ** 2
         methods.update(bore_diameter=2 * cy.radius, station_point=[float(v) for v in target])
         points = pl.n + co.n + cy.n
         lateral_u = co.lateral_u
     else:
         target = co.apex
         s = -co.radius / tan_a
-        var_s = co.cov[4, 4] / tan_a ** 2 + (s * sec2 / tan_a) ** 2 * co.cov[5, 5] \
-            + 2 * s * sec2 / tan_a ** 2 * co.cov[4, 5]
+        var_s = co.radius_var(s) / tan_a ** 2
         points = pl.n + co.n
         lateral_u = co.lateral_u
     dc = target - pl.centroid
@@ -136,7 +133,7 @@ def hole_depth(features: list, nominal: float | None, instrument: float = INSTRU
     methods["axis_to_normal_deg"] = math.degrees(math.acos(min(1.0, cos_t)))
     lateral = dc - pl.normal * float(pl.normal @ dc)
     tilt = pl.tilt_u
-    u2 = (mean_u(pl.sigma, pl.n) ** 2 + max(var_s, 0.0) * cos_t ** 2 + (lateral_u * math.sqrt(1 - cos_t ** 2)) ** 2
+    u2 = (mean_u(pl.sigma, pl.n) ** 2 + var_s * cos_t ** 2 + (lateral_u * math.sqrt(1 - cos_t ** 2)) ** 2
           + (float(lateral @ pl.e1) * tilt[0]) ** 2 + (float(lateral @ pl.e2) * tilt[1]) ** 2)
     return Measurement(value, expanded(math.sqrt(u2), instrument), int(points), methods)
 

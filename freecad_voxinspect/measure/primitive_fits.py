@@ -193,6 +193,13 @@ class ConeLS:
         """Length of the generatrix covered by the points (mm)."""
         return float((self.z_range[1] - self.z_range[0]) / max(math.cos(self.half_angle), 1e-9))
 
+    def radius_var(self, s: float) -> float:
+        """Variance (mm²) of the cone's radius r + s·tan α at axial station ``s`` from its centre (from the
+        covariance of the radius at the centre and of α)."""
+        sec2 = 1.0 / math.cos(self.half_angle) ** 2
+        c = self.cov
+        return float(max(c[4, 4] + (s * sec2) ** 2 * c[5, 5] + 2 * s * sec2 * c[4, 5], 0.0))
+
     def residuals(self, pts: np.ndarray) -> np.ndarray:
         q = pts - self.center
         z = q @ self.axis

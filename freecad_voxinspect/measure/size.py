@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from freecad_voxinspect.measure.fitting import cylinder_surface
+from freecad_voxinspect.measure.fitting import _angles, cylinder_surface
 from freecad_voxinspect.measure.result import Degenerate, FacePoints, Measurement, as_points, fnum, guarded
 from freecad_voxinspect.measure.uncertainty import INSTRUMENT_U, expanded
 from freecad_voxinspect.measure.zone import cylinder_zone
@@ -74,13 +74,12 @@ MIN_TUBE_ARC = 20.0
 narrower strip does not determine the tube radius (a fillet's radius is its tube radius)."""
 
 
-def _tube_coords(params: dict, pts: np.ndarray) -> tuple:
-    """(tube angle φ in degrees, residual) of points about a torus (centre, axis, major_radius, minor_radius)."""
+def _tube_angles(params: dict, pts: np.ndarray) -> np.ndarray:
+    """Tube angle φ (degrees) of points about a torus (centre, axis, major_radius)."""
     from freecad_voxinspect.primitives.revolution import meridian
 
     h, rho = meridian(pts, np.asarray(params["centre"], float), np.asarray(params["axis"], float))
-    phi = np.degrees(np.arctan2(h, rho - float(params["major_radius"])))
-    return phi, np.hypot(rho - float(params["major_radius"]), h) - float(params["minor_radius"])
+    return np.degrees(np.arctan2(h, rho - float(params["major_radius"])))
 
 
 @guarded
@@ -115,10 +114,8 @@ def torus_radius(face: FacePoints, as_diameter: bool = False, instrument: float 
         outliers += int((~keep).sum())
         pts, guess = pts[keep], kf.params
     prm = kf.params
-    phi, res = _tube_coords(prm, pts)
-    t = np.sort(np.radians(phi))
-    gaps = np.diff(np.concatenate([t, t[:1] + 2 * np.pi]))
-    arc = float(np.degrees(2 * np.pi - gaps.max())) if len(t) > 1 else 0.0
+    phi = np.radians(_tube_angles(prm, pts))
+    arc = _angles(np.column_stack([np.cos(phi), np.sin(phi)]))[0]
     if arc < MIN_TUBE_ARC:
         raise Degenerate(f"{face.name}: the points span {arc:.1f}° of the tube's section only (at least "
                          f"{MIN_TUBE_ARC:.0f}° needed): the torus radius is undetermined")

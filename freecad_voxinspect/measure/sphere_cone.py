@@ -128,18 +128,16 @@ def cone_diameter(face: FacePoints, nominal: float | None, as_radius: bool = Fal
     fit = surf.fit
     gauge = apex0 + axis0 * z_g
     s = float((gauge - fit.center) @ fit.axis)
-    tan_a, sec2 = math.tan(fit.half_angle), 1.0 / math.cos(fit.half_angle) ** 2
+    tan_a = math.tan(fit.half_angle)
     r_s = fit.radius + s * tan_a
     if r_s <= 0:
         raise Degenerate(f"{face.name}: the gauge plane lies beyond the measured cone's apex")
-    c = fit.cov
-    var = c[4, 4] + (s * sec2) ** 2 * c[5, 5] + 2 * s * sec2 * c[4, 5]
     z = (surf.points - fit.center) @ fit.axis
     methods = {"least_squares": f * r_s, "gauge_station": float(z_g), "gauge_point": [float(v) for v in gauge],
                "at_small_end": f * float(fit.radius + z.min() * tan_a),
                "at_large_end": f * float(fit.radius + z.max() * tan_a),
                "half_angle_deg": math.degrees(fit.half_angle), "rms": fnum(fit.sigma), "outliers": surf.outliers}
-    return Measurement(f * r_s, expanded(f * math.sqrt(max(var, 0.0)), instrument), len(surf.points), methods)
+    return Measurement(f * r_s, expanded(f * math.sqrt(fit.radius_var(s)), instrument), len(surf.points), methods)
 
 
 @guarded
